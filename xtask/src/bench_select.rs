@@ -46,7 +46,8 @@ pub struct Args {
     /// Candidates added per column-generation round (`SelectConfig::columns_per_iteration`).
     #[arg(long, default_value_t = SelectConfig::default().columns_per_iteration)]
     columns: usize,
-    /// Restricted-LP solver of the dedicated solver: `cutting-plane` (default) or `clarabel`.
+    /// Restricted-LP solver of the dedicated solver: `cutting-plane` (default), `interior-point`
+    /// or `clarabel`.
     #[arg(long, default_value = "cutting-plane")]
     restricted: String,
     /// Cuts per restricted LP before the Clarabel fallback (`SelectConfig::max_cuts`).
@@ -311,9 +312,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         variants.push(("outliers+rho", true, true));
     }
     let restricted = match args.restricted.as_str() {
+        "interior-point" => RestrictedSolver::InteriorPoint,
         "cutting-plane" => RestrictedSolver::CuttingPlane,
         "clarabel" => RestrictedSolver::Clarabel,
-        other => anyhow::bail!("--restricted: expected cutting-plane or clarabel, got {other}"),
+        other => anyhow::bail!(
+            "--restricted: expected interior-point, cutting-plane or clarabel, got {other}"
+        ),
     };
     for &n in &args.sizes {
         for &(name, outl, use_rho) in &variants {

@@ -17,93 +17,14 @@ use rayon::prelude::*;
 
 use crate::SelectError;
 use crate::lp::{LpSolution, primal_value, repair};
+use crate::pruned::Pruned;
 
 /// Observations per parallel task (fixed: results do not depend on the number of threads).
 const OBS_CHUNK: usize = 256;
 /// Relative gap between the best cut point and the master value at which the method stops.
 const REL_TOL: f64 = 1e-10;
 
-/// Per-observation kept candidates, sorted by loss (ties by index), and slack cost.
-struct Pruned {
-    keep: usize,
-    /// `idx[t * keep + i]`, valid for `i < len[t]`.
-    idx: Vec<u32>,
-    loss: Vec<f64>,
-    len: Vec<u32>,
-    /// Slack cost (`INFINITY` when none: then every active candidate is kept).
-    slack: Vec<f64>,
-}
-
 impl Pruned {
-    /// The same pruning as [`crate::lp::solve_lp`].
-    fn new(rows: &[f64], a: usize, t: usize, rho: Option<f64>, keep: usize) -> Self {
-        let keep = keep.min(a).max(1);
-        let mut p = Pruned {
-            keep,
-            idx: vec![0; t * keep],
-            loss: vec![0.0; t * keep],
-            len: vec![0; t],
-            slack: vec![f64::INFINITY; t],
-        };
-        let chunks = p
-            .idx
-            .par_chunks_mut(OBS_CHUNK * keep)
-            .zip(p.loss.par_chunks_mut(OBS_CHUNK * keep))
-            .zip(p.len.par_chunks_mut(OBS_CHUNK))
-            .zip(p.slack.par_chunks_mut(OBS_CHUNK))
-            .enumerate();
-        chunks.for_each(|(c, (((idx, loss), len), slack))| {
-            let mut order: Vec<usize> = Vec::with_capacity(a);
-            for (jj, (l, sl)) in len.iter_mut().zip(slack.iter_mut()).enumerate() {
-                let j = c * OBS_CHUNK + jj;
-                order.clear();
-                order.extend((0..a).filter(|&k| rho.is_none_or(|r| rows[k * t + j] < r)));
-                order.sort_by(|&p, &q| rows[p * t + j].total_cmp(&rows[q * t + j]).then(p.cmp(&q)));
-                *sl = rho.unwrap_or(f64::INFINITY);
-                if order.len() > keep {
-                    *sl = sl.min(rows[order[keep] * t + j]);
-                    order.truncate(keep);
-                }
-                *l = order.len() as u32;
-                for (i, &k) in order.iter().enumerate() {
-                    idx[jj * keep + i] = k as u32;
-                    loss[jj * keep + i] = rows[k * t + j];
-                }
-            }
-        });
-        p
-    }
-
-    fn t(&self) -> usize {
-        self.len.len()
-    }
-
-    /// `phi_j(y)` and the marginal cost `v_j`.
-    #[inline]
-    fn phi(&self, j: usize, y: &[f64]) -> (f64, f64) {
-        let n = self.len[j] as usize;
-        let base = j * self.keep;
-        let (idx, loss) = (&self.idx[base..base + n], &self.loss[base..base + n]);
-        let mut rem = 1.0f64;
-        let mut cost = 0.0;
-        for (&k, &l) in idx.iter().zip(loss) {
-            let take = y[k as usize].min(rem);
-            cost += take * l;
-            rem -= take;
-            if rem <= 0.0 {
-                return (cost, l);
-            }
-        }
-        let c = self.slack[j];
-        if c.is_finite() {
-            (cost + rem * c, c)
-        } else {
-            // No slack: every active candidate is kept and sum y >= 1 up to rounding.
-            let l = loss.last().copied().unwrap_or(0.0);
-            (cost + rem * l, l)
-        }
-    }
-
     /// `f(y)` and a subgradient `g` (`g.len() == a`); `parts` is `chunks x (a + 1)` scratch.
     fn eval(&self, y: &[f64], g: &mut [f64], parts: &mut [f64]) -> f64 {
         let a = g.len();
@@ -116,14 +37,12 @@ impl Pruned {
                 for j in c * OBS_CHUNK..end {
                     let (cost, v) = self.phi(j, y);
                     part[a] += cost;
-                    let base = j * self.keep;
-                    let n = self.len[j] as usize;
-                    for i in 0..n {
-                        let l = self.loss[base + i];
+                    for i in self.range(j) {
+                        let l = self.loss[i];
                         if l >= v {
                             break;
                         }
-                        part[self.idx[base + i] as usize] -= v - l;
+                        part[self.idx[i] as usize] -= v - l;
                     }
                 }
             });
@@ -141,16 +60,6 @@ impl Pruned {
         v.par_iter_mut().enumerate().for_each(|(j, vj)| {
             *vj += w * self.phi(j, y).1;
         });
-    }
-
-    /// Cheapest cost of each observation (the dual point `v = min`, value `sum_t min`).
-    fn min_cost(&self, j: usize) -> f64 {
-        let l = if self.len[j] > 0 {
-            self.loss[j * self.keep]
-        } else {
-            f64::INFINITY
-        };
-        l.min(self.slack[j])
     }
 }
 
@@ -246,7 +155,7 @@ pub(crate) fn solve_restricted(
     t: usize,
     s: usize,
     rho: Option<f64>,
-    keep: usize,
+    keep: &[usize],
     y0: &[f64],
     warm: &mut Vec<Vec<f64>>,
     max_cuts: usize,
@@ -366,7 +275,7 @@ mod tests {
         a: usize,
         t: usize,
         rho: Option<f64>,
-        keep: usize,
+        keep: &[usize],
         y: &[f64],
     ) -> f64 {
         let pr = Pruned::new(rows, a, t, rho, keep);
@@ -388,21 +297,21 @@ mod tests {
                 .collect();
             let rho = with_rho.then_some(2.0);
             let s = s.min(a);
-            let reference = solve_lp(&rows, a, t, s, rho, keep).unwrap();
+            let keep = vec![keep; t];
+            let reference = solve_lp(&rows, a, t, s, rho, &keep).unwrap();
             let y0 = vec![0.0; a];
-            let ours = solve_restricted(&rows, a, t, s, rho, keep, &y0, &mut Vec::new(), 10_000).unwrap().expect("converged");
-            let f_ref = pruned_value(&rows, a, t, rho, keep, &reference.y);
-            let f_ours = pruned_value(&rows, a, t, rho, keep, &ours.y);
+            let ours = solve_restricted(&rows, a, t, s, rho, &keep, &y0, &mut Vec::new(), 10_000).unwrap().expect("converged");
+            let f_ref = pruned_value(&rows, a, t, rho, &keep, &reference.y);
+            let f_ours = pruned_value(&rows, a, t, rho, &keep, &ours.y);
             prop_assert!((f_ours - f_ref).abs() <= 1e-7 * f_ref.abs().max(1.0),
                 "ours {f_ours} clarabel {f_ref}");
             // Dual value of v in the pruned dual: sum v - s lam - sum eta with the best lam.
-            let pr = Pruned::new(&rows, a, t, rho, keep);
+            let pr = Pruned::new(&rows, a, t, rho, &keep);
             let mut gk = vec![0.0; a];
             for j in 0..t {
                 prop_assert!(ours.v[j] <= pr.slack[j] + 1e-12);
-                let base = j * pr.keep;
-                for i in 0..pr.len[j] as usize {
-                    gk[pr.idx[base + i] as usize] += (ours.v[j] - pr.loss[base + i]).max(0.0);
+                for i in pr.range(j) {
+                    gk[pr.idx[i] as usize] += (ours.v[j] - pr.loss[i]).max(0.0);
                 }
             }
             gk.sort_by(|p, q| q.total_cmp(p));

@@ -33,7 +33,9 @@
 
 mod bundle;
 mod integer;
+mod ipm;
 mod lp;
+mod pruned;
 mod solve;
 mod source;
 
@@ -61,10 +63,13 @@ pub enum SolverChoice {
 #[non_exhaustive]
 pub enum RestrictedSolver {
     /// Cutting planes on the `|A|`-dimensional convex piecewise-linear objective, with a tiny
-    /// master LP (default); falls back to Clarabel if it does not converge.
+    /// master LP (default); when they stall, the interior-point method, then Clarabel.
     #[default]
     CuttingPlane,
-    /// Clarabel on the pruned restricted LP (all `z_kt` variables).
+    /// A dedicated primal-dual interior-point method whose Newton systems reduce to
+    /// `|A| x |A|`; falls back to Clarabel if it does not converge.
+    InteriorPoint,
+    /// Clarabel on the pruned restricted LP (all kept `z_kt` variables).
     Clarabel,
 }
 
@@ -89,12 +94,14 @@ pub struct SelectConfig {
     pub max_swap_passes: usize,
     /// Candidates added to the restricted LP per column-generation iteration (default 4; >= 1).
     pub columns_per_iteration: usize,
-    /// Candidates kept per observation in the restricted LP of the dedicated solver (default 8;
-    /// at least `s + 1` is used): the rest are priced by a slack, see `docs/selection.md`.
+    /// Candidates initially kept per observation in the restricted LP of the dedicated solver
+    /// (default 8; at least `s + 1` is used): the rest are priced by a slack, and observations
+    /// whose slack is in use get more, see `docs/selection.md`.
     pub keep_per_observation: usize,
     /// Restricted-LP solver of the dedicated solver (default [`RestrictedSolver::CuttingPlane`]).
     pub restricted_solver: RestrictedSolver,
-    /// Maximum cuts per restricted LP before falling back to Clarabel (default 200; >= 1).
+    /// Maximum cuts per restricted LP before falling back to the interior-point method and
+    /// Clarabel (default 200; >= 1).
     pub max_cuts: usize,
 }
 

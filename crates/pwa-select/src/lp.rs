@@ -6,6 +6,7 @@ use clarabel::solver::{
 };
 
 use crate::SelectError;
+use crate::pruned::Pruned;
 
 /// Solution of the (restricted) LP.
 pub(crate) struct LpSolution {
@@ -24,13 +25,9 @@ pub(crate) struct LpSolution {
 }
 
 /// Solves `min sum L z` over the candidates whose rows are `rows` (`a x T`, row-major), with
-/// budget `s` and optional outlier cost `rho`.
-///
-/// With `keep < a`, each observation keeps only its `keep` cheapest candidates, and gets a slack
-/// of unlimited capacity at cost `c_t` = its `(keep+1)`-th cheapest loss (or `rho` if lower).
-/// That LP is a relaxation whose optimal duals satisfy `v_t <= c_t <= L_kt` for every dropped
-/// pair, so they stay feasible for the unpruned dual: the bound computed from `v` is valid
-/// either way, and it is tight when the slacks are unused. The primal value is recomputed
+/// budget `s` and optional outlier cost `rho`, each observation `j` keeping its `keep[j]`
+/// cheapest candidates and a slack for the rest ([`Pruned`], which says why the bound stays
+/// valid). With `keep[j] >= a` and no `rho` this is the exact LP. The primal value is recomputed
 /// exactly on all `a` candidates ([`primal_value`]).
 pub(crate) fn solve_lp(
     rows: &[f64],
@@ -38,29 +35,23 @@ pub(crate) fn solve_lp(
     t: usize,
     s: usize,
     rho: Option<f64>,
-    keep: usize,
+    keep: &[usize],
 ) -> Result<LpSolution, SelectError> {
-    assert_eq!(rows.len(), a * t);
-    let keep = keep.min(a);
-    // Per observation: kept candidates (flags) and slack cost.
-    let mut kept = vec![false; a * t];
-    let mut slack: Vec<Option<f64>> = vec![rho; t];
-    let mut order: Vec<usize> = Vec::with_capacity(a);
-    for j in 0..t {
-        order.clear();
-        order.extend((0..a).filter(|&k| rho.is_none_or(|r| rows[k * t + j] < r)));
-        if order.len() > keep {
-            order.sort_by(|&p, &q| rows[p * t + j].total_cmp(&rows[q * t + j]).then(p.cmp(&q)));
-            let c = rows[order[keep] * t + j];
-            slack[j] = Some(rho.map_or(c, |r| r.min(c)));
-            order.truncate(keep);
-        }
-        for &k in &order {
-            kept[k * t + j] = true;
-        }
-    }
-    let nz = kept.iter().filter(|&&x| x).count();
-    let ns = slack.iter().filter(|x| x.is_some()).count();
+    let pr = Pruned::new(rows, a, t, rho, keep);
+    let nz = pr.pairs();
+    let slack_of: Vec<Option<usize>> = {
+        let mut i = 0;
+        pr.slack
+            .iter()
+            .map(|c| {
+                c.is_finite().then(|| {
+                    i += 1;
+                    i - 1
+                })
+            })
+            .collect()
+    };
+    let ns = pr.slack.iter().filter(|c| c.is_finite()).count();
     let nvar = nz + a + ns;
     // Rows: [0, T) equalities; then z - y <= 0 (nz), -z <= 0 (nz), -u <= 0 (ns), -y <= 0 (a),
     // sum y <= s. (-y <= 0 matters for a candidate none of whose pairs is kept.)
@@ -72,46 +63,37 @@ pub(crate) fn solve_lp(
     let nrow = r_budget + 1;
 
     let mut colptr = Vec::with_capacity(nvar + 1);
-    let mut rowval = Vec::with_capacity(4 * nz + a + 2 * ns);
+    let mut rowval = Vec::with_capacity(4 * nz + 2 * a + 2 * ns);
     let mut nzval = Vec::with_capacity(rowval.capacity());
     let mut q = Vec::with_capacity(nvar);
     colptr.push(0);
-    // z variables, candidate-major: the z - y rows of each candidate are contiguous.
-    let mut first_of = vec![0usize; a + 1];
-    let mut i = 0;
-    for k in 0..a {
-        first_of[k] = i;
-        for j in 0..t {
-            if kept[k * t + j] {
-                rowval.extend_from_slice(&[j, r_zy + i, r_zn + i]);
-                nzval.extend_from_slice(&[1.0, 1.0, -1.0]);
-                colptr.push(rowval.len());
-                q.push(rows[k * t + j]);
-                i += 1;
-            }
+    // z variables in pair order; the pairs of each candidate, for the y columns.
+    let mut pairs_of: Vec<Vec<usize>> = vec![Vec::new(); a];
+    for j in 0..t {
+        for i in pr.range(j) {
+            rowval.extend_from_slice(&[j, r_zy + i, r_zn + i]);
+            nzval.extend_from_slice(&[1.0, 1.0, -1.0]);
+            colptr.push(rowval.len());
+            q.push(pr.loss[i]);
+            pairs_of[pr.idx[i] as usize].push(i);
         }
     }
-    first_of[a] = i;
-    for k in 0..a {
-        for r in first_of[k]..first_of[k + 1] {
-            rowval.push(r_zy + r);
+    for (k, pairs) in pairs_of.iter().enumerate() {
+        for &i in pairs {
+            rowval.push(r_zy + i);
             nzval.push(-1.0);
         }
-        rowval.push(r_yn + k);
-        nzval.push(-1.0);
-        rowval.push(r_budget);
-        nzval.push(1.0);
+        rowval.extend_from_slice(&[r_yn + k, r_budget]);
+        nzval.extend_from_slice(&[-1.0, 1.0]);
         colptr.push(rowval.len());
         q.push(0.0);
     }
-    let mut i = 0;
-    for (j, c) in slack.iter().enumerate() {
-        if let Some(c) = c {
+    for (j, slot) in slack_of.iter().enumerate() {
+        if let Some(i) = slot {
             rowval.extend_from_slice(&[j, r_on + i]);
             nzval.extend_from_slice(&[1.0, -1.0]);
             colptr.push(rowval.len());
-            q.push(*c);
-            i += 1;
+            q.push(pr.slack[j]);
         }
     }
     let amat = CscMatrix::new(nrow, nvar, colptr, rowval, nzval);

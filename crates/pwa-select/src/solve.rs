@@ -9,10 +9,14 @@ use crate::source::{self, Source};
 use crate::{
     LossOracle, RestrictedSolver, SelectConfig, SelectError, SelectStatus, Selection, SolverChoice,
 };
-use crate::{bundle, lp};
+use crate::{bundle, ipm, lp};
 
 /// Problems with `N * T` at most this are solved by the exact solver under [`SolverChoice::Auto`].
 const AUTO_EXACT_MAX_ENTRIES: usize = 5000;
+/// Observations using their slack are given more candidates at once when they are at least
+/// `1 / GROW_EAGER_FRACTION` of all (measured on the bench-select instances: eager growth cuts
+/// the rounds on fractional LPs, lazy growth keeps the warm start on integral ones).
+const GROW_EAGER_FRACTION: usize = 10;
 
 /// Solves the selection program for a dense `N x T` loss matrix (any memory layout).
 ///
@@ -113,7 +117,7 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                 src.fetch_row(k, &mut rows[k * t..(k + 1) * t]);
             }
             passes += 1;
-            let sol = lp::solve_lp(&rows, n, t, s, rho, n)?;
+            let sol = lp::solve_lp(&rows, n, t, s, rho, &vec![n; t])?;
             drop(rows);
             let mut v = sol.v;
             let bound = source::dual_bound(&src, &mut v, rho, s, &mut g, &mut scratch);
@@ -144,23 +148,26 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
             let mut iterations = 0;
             let mut max_active = active.len();
             let mut last_status = None;
-            let (mut cuts, mut fallbacks) = (0usize, 0usize);
+            let (mut inner, mut fallbacks) = (0usize, 0usize);
             let mut warm_cuts: Vec<Vec<f64>> = Vec::new();
             let mut order: Vec<usize> = Vec::new();
-            let mut keep = cfg.keep_per_observation.max(s + 1);
+            let mut keep = vec![cfg.keep_per_observation.max(s + 1); t];
             for _ in 0..cfg.max_iterations {
                 iterations += 1;
                 let a = active.len();
                 let mut warm = vec![0.0; a];
                 warm[..best_y.len()].copy_from_slice(&best_y);
                 let fast = match cfg.restricted_solver {
+                    RestrictedSolver::InteriorPoint => {
+                        ipm::solve_restricted(&rows, a, t, s, rho, &keep)
+                    }
                     RestrictedSolver::CuttingPlane => bundle::solve_restricted(
                         &rows,
                         a,
                         t,
                         s,
                         rho,
-                        keep,
+                        &keep,
                         &warm,
                         &mut warm_cuts,
                         cfg.max_cuts,
@@ -169,12 +176,19 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                 };
                 let sol = match fast {
                     Some(sol) => {
-                        cuts += sol.iterations;
+                        inner += sol.iterations;
                         sol
                     }
                     None => {
                         fallbacks += 1;
-                        lp::solve_lp(&rows, a, t, s, rho, keep)?
+                        // Cutting planes stalled: the interior point, then Clarabel.
+                        let ip = (cfg.restricted_solver == RestrictedSolver::CuttingPlane)
+                            .then(|| ipm::solve_restricted(&rows, a, t, s, rho, &keep))
+                            .flatten();
+                        match ip {
+                            Some(sol) => sol,
+                            None => lp::solve_lp(&rows, a, t, s, rho, &keep)?,
+                        }
                     }
                 };
                 last_status = Some(sol.status);
@@ -183,6 +197,16 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                     best_y = sol.y.clone();
                     best_frac = sol.fractional;
                 }
+                // Observations whose slack is in use at the restricted optimum (their kept
+                // candidates hold less than a unit of y) may need more candidates kept: grow those,
+                // and only those, before the next restricted LP.
+                // Grow them right away when they are many (an observation at a time would take
+                // a round each); otherwise only once no candidate prices out (growing changes
+                // the restricted LP, which costs the cutting planes their warm start).
+                let short = slack_users(&rows, a, t, rho, &sol.y, &mut keep, false);
+                let grew = short * GROW_EAGER_FRACTION >= t
+                    && slack_users(&rows, a, t, rho, &sol.y, &mut keep, true) > 0;
+                let sol_y = sol.y.clone();
                 let mut v = sol.v;
                 let bound = source::dual_bound(&src, &mut v, rho, s, &mut g, &mut scratch);
                 passes += 1;
@@ -203,9 +227,10 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                 order.extend((0..n).filter(|&k| !in_active[k] && g[k] > thr));
                 if order.is_empty() {
                     // No candidate prices out: the gap left comes from the pruned observations
-                    // (slacks in use); keep more candidates per observation, up to all of them.
-                    if keep < active.len() {
-                        keep = (2 * keep).min(active.len());
+                    // whose slack is in use, whose lists have just grown; or nothing is left.
+                    if grew
+                        || (short > 0 && slack_users(&rows, a, t, rho, &sol_y, &mut keep, true) > 0)
+                    {
                         continue;
                     }
                     break;
@@ -225,8 +250,12 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
             y_full[..best_y.len()].copy_from_slice(&best_y);
             let last = last_status.expect("at least one iteration");
             let name = match cfg.restricted_solver {
+                RestrictedSolver::InteriorPoint => format!(
+                    "dedicated (column generation, interior-point restricted LP: {inner} \
+                     iterations, {fallbacks} Clarabel fallbacks, last {last:?})"
+                ),
                 RestrictedSolver::CuttingPlane => format!(
-                    "dedicated (column generation, cutting-plane restricted LP: {cuts} cuts, \
+                    "dedicated (column generation, cutting-plane restricted LP: {inner} cuts, \
                      {fallbacks} Clarabel fallbacks, last {last:?})"
                 ),
                 _ => format!("dedicated (column generation, clarabel restricted LP: {last:?})"),
@@ -285,6 +314,44 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
         tol,
         start,
     ))
+}
+
+/// Observations whose kept candidates (their `keep[j]` cheapest active ones below `rho`) hold
+/// less than a unit of `y`: the pruned LP buys the rest from their slack, so it may be looser
+/// than the restricted LP there. If no observation uses its slack, the pruned optimum is
+/// feasible for the restricted LP at the same cost, hence optimal for it. With `grow`, doubles
+/// their `keep[j]` (up to `a`). Returns their number.
+fn slack_users(
+    rows: &[f64],
+    a: usize,
+    t: usize,
+    rho: Option<f64>,
+    y: &[f64],
+    keep: &mut [usize],
+    grow: bool,
+) -> usize {
+    let mut count = 0;
+    let mut cand: Vec<(f64, usize)> = Vec::with_capacity(a);
+    for (j, kj) in keep.iter_mut().enumerate() {
+        cand.clear();
+        cand.extend(
+            (0..a)
+                .map(|k| (rows[k * t + j], k))
+                .filter(|&(l, _)| rho.is_none_or(|r| l < r)),
+        );
+        if *kj >= cand.len() {
+            continue;
+        }
+        cand.select_nth_unstable_by(*kj - 1, |p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
+        let held: f64 = cand[..*kj].iter().map(|&(_, k)| y[k]).sum();
+        if held < 1.0 - 1e-9 {
+            count += 1;
+            if grow {
+                *kj = (2 * *kj).min(a);
+            }
+        }
+    }
+    count
 }
 
 fn finish(

@@ -4,8 +4,8 @@
 use ndarray::{Array2, ArrayView2, ShapeBuilder};
 use proptest::prelude::*;
 use pwa_select::{
-    LossOracle, SelectConfig, SelectError, SelectStatus, Selection, SolverChoice, select,
-    select_matrix_free,
+    LossOracle, RestrictedSolver, SelectConfig, SelectError, SelectStatus, Selection, SolverChoice,
+    select, select_matrix_free,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -128,12 +128,22 @@ proptest! {
     /// integer solution is never better than brute force and the bound never above it.
     #[test]
     fn dedicated_matches_clarabel(seed in 0u64..1_000_000, family in 0u8..3, n in 2usize..9,
-                                  t in 3usize..25, s in 1usize..4, with_rho in any::<bool>()) {
+                                  t in 3usize..25, s in 1usize..4, with_rho in any::<bool>(),
+                                  restricted in 0u8..3, keep in 1usize..4) {
         let loss = instance(seed, family, n, t);
         let rho = with_rho.then_some(3.0);
         let tol = 1e-6;
         let ex = select(loss.view(), &cfg(s, rho, SolverChoice::Exact)).unwrap();
-        let de = select(loss.view(), &cfg(s, rho, SolverChoice::Dedicated)).unwrap();
+        let mut dc = cfg(s, rho, SolverChoice::Dedicated);
+        // Every restricted-LP solver, and small initial `keep` so that observations' candidate
+        // lists must grow.
+        dc.restricted_solver = [
+            RestrictedSolver::CuttingPlane,
+            RestrictedSolver::InteriorPoint,
+            RestrictedSolver::Clarabel,
+        ][restricted as usize];
+        dc.keep_per_observation = keep;
+        let de = select(loss.view(), &dc).unwrap();
         check(loss.view(), &ex, s, rho, tol);
         check(loss.view(), &de, s, rho, tol);
         let scale = ex.lp_objective.abs().max(1e-3);

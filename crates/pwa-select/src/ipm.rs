@@ -1,0 +1,804 @@
+//! The pruned restricted LP of column generation solved by a dedicated primal-dual interior-point
+//! method (Mehrotra predictor-corrector) whose Newton systems are reduced to `|A| x |A|`.
+//!
+//! The LP (costs scaled by their largest magnitude; `j` runs over the kept pairs `(k_j, t_j)`):
+//!
+//! ```text
+//! min  sum_j c_j z_j + sum_t c_t u_t
+//! s.t. sum_{j in t} z_j + u_t = 1      (every t; dual v_t; u_t only where a slack exists)
+//!      z_j - y_{k_j} + w_j = 0,  w_j >= 0          (dual lam_j >= 0)
+//!      sum_k y_k + w_b = s,      w_b >= 0          (dual lam_b >= 0)
+//!      z, u, y >= 0                                (duals s_z, s_u, s_y)
+//! ```
+//!
+//! Eliminating the inequality slacks and duals leaves `H dx - E' dv = r1, E dx = r2` with `H`
+//! diagonal on the `(z, u)` of each observation, coupled to `y` only through the link rows.
+//! Each observation's block (diagonal plus one equality row) is eliminated in closed form, which
+//! leaves a dense symmetric positive definite system in `dy` alone:
+//!
+//! ```text
+//! S = diag(s_y / y + sum_{j in k} g_j (s_zj / z_j) / d_j) + g_b 1 1' + sum_t q_t q_t' / alpha_t
+//! ```
+//!
+//! with `g = lam / w`, `d_j = s_zj / z_j + g_j`, `alpha_t = sum_{j in t} 1 / d_j + u_t / s_ut` and
+//! `q_t` the vector of `-g_j / d_j` at `k_j`. Forming `S` costs `sum_t |t|^2` (at most
+//! `T keep^2`), factoring it `|A|^3 / 3`: an iteration is a few milliseconds even at
+//! `T = 50,000`, and the whole solve is some tens of iterations. See `docs/selection.md`.
+
+use crate::lp::{LpSolution, primal_value, repair};
+use crate::pruned::Pruned;
+
+/// Iteration limit; the caller falls back to another solver beyond it.
+const MAX_ITER: usize = 150;
+/// Primal infeasibility, dual infeasibility (relative to `1 + lam_b`) and relative gap at which the method stops (scaled problem, costs in `[-1, 1]`).
+const TOL: f64 = 1e-9;
+/// Accuracy below which a stalled run is still returned (its `v` is then a little less tight;
+/// the caller's bound is valid for any `v`).
+const ACCEPT: f64 = 1e-7;
+/// Iterations without improvement of the best merit after which the method stops, once that
+/// gap is below `STALL_BELOW` (early on, the gap is not monotone).
+const STALL: usize = 5;
+const STALL_BELOW: f64 = 1e-5;
+
+/// A solution of the pruned restricted LP.
+pub(crate) struct IpmSolution {
+    /// `y_k` of the active candidates, repaired to be feasible (`0 <= y <= 1`, `sum y <= s`,
+    /// and `sum y >= 1` unless every observation has a slack); the certificate is for this `y`.
+    pub y: Vec<f64>,
+    /// Multipliers `v_t` of the assignment rows, in the caller's cost units.
+    pub v: Vec<f64>,
+    /// Interior-point iterations taken.
+    pub iterations: usize,
+}
+
+/// The LP data, flattened: observation `t` owns pairs `start[t]..start[t + 1]`.
+struct Lp {
+    a: usize,
+    s: f64,
+    start: Vec<usize>,
+    cand: Vec<usize>,
+    cost: Vec<f64>,
+    /// Scaled slack cost, `None` where the observation has no slack.
+    slack: Vec<Option<f64>>,
+    /// The scale the costs were divided by.
+    scale: f64,
+}
+
+impl Lp {
+    fn new(pr: &Pruned, a: usize, s: usize) -> Self {
+        let t = pr.t();
+        let mut start = Vec::with_capacity(t + 1);
+        let mut cand = Vec::new();
+        let mut cost = Vec::new();
+        let mut slack = Vec::with_capacity(t);
+        start.push(0);
+        for j in 0..t {
+            for i in pr.range(j) {
+                cand.push(pr.idx[i] as usize);
+                cost.push(pr.loss[i]);
+            }
+            start.push(cand.len());
+            slack.push(pr.slack[j].is_finite().then_some(pr.slack[j]));
+        }
+        let scale = cost
+            .iter()
+            .chain(slack.iter().flatten())
+            .fold(0.0f64, |m, &c| m.max(c.abs()))
+            .max(1e-300);
+        cost.iter_mut().for_each(|c| *c /= scale);
+        slack.iter_mut().flatten().for_each(|c| *c /= scale);
+        Self {
+            a,
+            s: s as f64,
+            start,
+            cand,
+            cost,
+            slack,
+            scale,
+        }
+    }
+
+    fn t(&self) -> usize {
+        self.slack.len()
+    }
+
+    fn nz(&self) -> usize {
+        self.cand.len()
+    }
+}
+
+/// Primal-dual iterate (and, with the same layout, a Newton direction).
+#[derive(Clone)]
+struct Point {
+    z: Vec<f64>,
+    sz: Vec<f64>,
+    w: Vec<f64>,
+    lam: Vec<f64>,
+    /// Slack `u_t` and its dual (kept at 1 / 0 where there is no slack; never used there).
+    u: Vec<f64>,
+    su: Vec<f64>,
+    y: Vec<f64>,
+    sy: Vec<f64>,
+    wb: f64,
+    lb: f64,
+    v: Vec<f64>,
+}
+
+impl Point {
+    fn zeros(lp: &Lp) -> Self {
+        let (nz, t, a) = (lp.nz(), lp.t(), lp.a);
+        Self {
+            z: vec![0.0; nz],
+            sz: vec![0.0; nz],
+            w: vec![0.0; nz],
+            lam: vec![0.0; nz],
+            u: vec![0.0; t],
+            su: vec![0.0; t],
+            y: vec![0.0; a],
+            sy: vec![0.0; a],
+            wb: 0.0,
+            lb: 0.0,
+            v: vec![0.0; t],
+        }
+    }
+
+    /// A strictly interior (in the cone sense) starting point; the equality rows hold exactly.
+    fn start(lp: &Lp) -> Self {
+        let mut p = Self::zeros(lp);
+        for j in 0..lp.t() {
+            let (lo, hi) = (lp.start[j], lp.start[j + 1]);
+            let n = (hi - lo) + usize::from(lp.slack[j].is_some());
+            let share = 1.0 / n.max(1) as f64;
+            p.z[lo..hi].iter_mut().for_each(|x| *x = share);
+            p.u[j] = if lp.slack[j].is_some() { share } else { 1.0 };
+        }
+        let y0 = lp.s / (lp.a as f64 + 1.0);
+        p.y.iter_mut().for_each(|x| *x = y0);
+        p.wb = lp.s - y0 * lp.a as f64;
+        for (i, w) in p.w.iter_mut().enumerate() {
+            *w = (y0 - p.z[i]).max(0.0) + 0.1;
+        }
+        // Dual start on the central path of the primal start: every product equal to mu0, at
+        // the scale of the costs; v_t the cheapest cost of t.
+        let mins: Vec<f64> = (0..lp.t())
+            .map(|j| {
+                let r = lp.start[j]..lp.start[j + 1];
+                let m = lp.cost[r].iter().copied().fold(f64::INFINITY, f64::min);
+                m.min(lp.slack[j].unwrap_or(f64::INFINITY))
+            })
+            .collect();
+        let mean_min = mins.iter().sum::<f64>() / mins.len().max(1) as f64;
+        let mean_z = p.z.iter().sum::<f64>() / p.z.len().max(1) as f64;
+        let mu0 = (mean_min.abs() + 1e-6) * mean_z;
+        p.v.copy_from_slice(&mins);
+        for i in 0..p.z.len() {
+            p.sz[i] = mu0 / p.z[i];
+            p.lam[i] = mu0 / p.w[i];
+        }
+        for j in 0..lp.t() {
+            p.su[j] = if lp.slack[j].is_some() {
+                mu0 / p.u[j]
+            } else {
+                1.0
+            };
+        }
+        for k in 0..lp.a {
+            p.sy[k] = mu0 / p.y[k];
+        }
+        p.lb = mu0 / p.wb;
+        p
+    }
+}
+
+/// Residuals of the KKT conditions at a point.
+struct Residuals {
+    dz: Vec<f64>,
+    du: Vec<f64>,
+    dy: Vec<f64>,
+    p: Vec<f64>,
+    g: Vec<f64>,
+    gb: f64,
+}
+
+fn residuals(lp: &Lp, x: &Point, r: &mut Residuals) {
+    r.dy.iter_mut()
+        .zip(&x.sy)
+        .for_each(|(d, &sy)| *d = x.lb - sy);
+    for j in 0..lp.t() {
+        let (lo, hi) = (lp.start[j], lp.start[j + 1]);
+        let mut sum = 0.0;
+        for i in lo..hi {
+            let k = lp.cand[i];
+            r.dz[i] = lp.cost[i] - x.v[j] + x.lam[i] - x.sz[i];
+            r.g[i] = x.z[i] - x.y[k] + x.w[i];
+            r.dy[k] -= x.lam[i];
+            sum += x.z[i];
+        }
+        match lp.slack[j] {
+            Some(c) => {
+                r.du[j] = c - x.v[j] - x.su[j];
+                sum += x.u[j];
+            }
+            None => r.du[j] = 0.0,
+        }
+        r.p[j] = sum - 1.0;
+    }
+    r.gb = x.y.iter().sum::<f64>() + x.wb - lp.s;
+}
+
+/// Right-hand sides of the complementarity rows (`x_i s_i` targets minus the current products).
+struct Compl {
+    z: Vec<f64>,
+    u: Vec<f64>,
+    y: Vec<f64>,
+    w: Vec<f64>,
+    b: f64,
+}
+
+/// The factored reduced system at one iterate (reciprocals precomputed: divisions dominate
+/// otherwise).
+struct Reduced {
+    /// Per pair: `g = lam / w`, `1 / d`, `g / d`, `1 / z`, `1 / w`.
+    g: Vec<f64>,
+    inv_d: Vec<f64>,
+    gd: Vec<f64>,
+    inv_z: Vec<f64>,
+    inv_w: Vec<f64>,
+    /// Per observation: `1 / alpha_t` and `u_t / s_ut` (0 without slack).
+    inv_alpha: Vec<f64>,
+    inv_du: Vec<f64>,
+    /// Cholesky factor of `S` (lower, row-major `a x a`).
+    chol: Vec<f64>,
+    /// Scratch: `r1` of every pair, `beta` of every observation.
+    r1z: Vec<f64>,
+    beta: Vec<f64>,
+}
+
+impl Reduced {
+    fn new(lp: &Lp) -> Self {
+        let (nz, t, a) = (lp.nz(), lp.t(), lp.a);
+        Self {
+            g: vec![0.0; nz],
+            inv_d: vec![0.0; nz],
+            gd: vec![0.0; nz],
+            inv_z: vec![0.0; nz],
+            inv_w: vec![0.0; nz],
+            inv_alpha: vec![0.0; t],
+            inv_du: vec![0.0; t],
+            chol: vec![0.0; a * a],
+            r1z: vec![0.0; nz],
+            beta: vec![0.0; t],
+        }
+    }
+}
+
+/// Forms and factors `S` at `x`; `false` if it is not numerically positive definite.
+fn factor(lp: &Lp, x: &Point, f: &mut Reduced) -> bool {
+    let a = lp.a;
+    let sm = &mut f.chol;
+    let gb = x.lb / x.wb;
+    sm.iter_mut().for_each(|e| *e = gb);
+    for k in 0..a {
+        sm[k * a + k] += x.sy[k] / x.y[k];
+    }
+    for j in 0..lp.t() {
+        let (lo, hi) = (lp.start[j], lp.start[j + 1]);
+        let mut al = 0.0;
+        for i in lo..hi {
+            let inv_w = 1.0 / x.w[i];
+            let inv_z = 1.0 / x.z[i];
+            let gi = x.lam[i] * inv_w;
+            let bz = x.sz[i] * inv_z;
+            let inv_d = 1.0 / (bz + gi);
+            f.g[i] = gi;
+            f.inv_d[i] = inv_d;
+            f.gd[i] = gi * inv_d;
+            f.inv_z[i] = inv_z;
+            f.inv_w[i] = inv_w;
+            al += inv_d;
+            let k = lp.cand[i];
+            sm[k * a + k] += gi * bz * inv_d;
+        }
+        if lp.slack[j].is_some() {
+            f.inv_du[j] = x.u[j] / x.su[j];
+            al += f.inv_du[j];
+        }
+        let inv_al = 1.0 / al;
+        f.inv_alpha[j] = inv_al;
+        for i1 in lo..hi {
+            let row = lp.cand[i1] * a;
+            let q1 = f.gd[i1] * inv_al;
+            for i2 in lo..hi {
+                sm[row + lp.cand[i2]] += q1 * f.gd[i2];
+            }
+        }
+    }
+    cholesky(sm, a)
+}
+
+/// Dense Cholesky `S = L L'` in place (lower triangle, row-major). A pivot that rounding has made
+/// non-positive (S is positive definite in exact arithmetic) is replaced by a huge one, which
+/// drops that direction: the usual interior-point safeguard.
+fn cholesky(m: &mut [f64], n: usize) -> bool {
+    let dmax = (0..n).map(|i| m[i * n + i]).fold(0.0f64, f64::max);
+    if !dmax.is_finite() {
+        return false;
+    }
+    let floor = dmax.max(1e-300) * 1e-30;
+    for j in 0..n {
+        let (head, tail) = m.split_at_mut(j * n + j);
+        let rowj = &head[j * n..];
+        let djj = tail[0] - rowj.iter().map(|x| x * x).sum::<f64>();
+        let djj = if djj > floor { djj.sqrt() } else { 1e100 };
+        tail[0] = djj;
+        let inv = 1.0 / djj;
+        for i in j + 1..n {
+            let (top, bottom) = m.split_at_mut(i * n);
+            let (rj, ri) = (&top[j * n..j * n + j], &mut bottom[..=j]);
+            let e = ri[j] - rj.iter().zip(&ri[..j]).map(|(p, q)| p * q).sum::<f64>();
+            ri[j] = e * inv;
+        }
+    }
+    true
+}
+
+fn chol_solve(l: &[f64], n: usize, b: &mut [f64]) {
+    for i in 0..n {
+        let e = b[i]
+            - l[i * n..i * n + i]
+                .iter()
+                .zip(&b[..i])
+                .map(|(p, q)| p * q)
+                .sum::<f64>();
+        b[i] = e / l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let mut e = b[i];
+        for p in i + 1..n {
+            e -= l[p * n + i] * b[p];
+        }
+        b[i] = e / l[i * n + i];
+    }
+}
+
+/// Newton direction for the given complementarity targets.
+fn direction(lp: &Lp, x: &Point, r: &Residuals, f: &mut Reduced, c: &Compl, dx: &mut Point) {
+    let a = lp.a;
+    let rho_b = (x.lb * r.gb + c.b) / x.wb;
+    let rhs_y = &mut dx.y;
+    for k in 0..a {
+        rhs_y[k] = -r.dy[k] - rho_b + c.y[k] / x.y[k];
+    }
+    for j in 0..lp.t() {
+        let (lo, hi) = (lp.start[j], lp.start[j + 1]);
+        let mut e_dinv_r1 = 0.0;
+        for i in lo..hi {
+            let rho = (x.lam[i] * r.g[i] + c.w[i]) * f.inv_w[i];
+            let r1 = -r.dz[i] - rho + c.z[i] * f.inv_z[i];
+            f.r1z[i] = r1;
+            // rho enters r1_y; - (C' D^-1 r1)_k = + g r1 / d.
+            rhs_y[lp.cand[i]] += rho + f.gd[i] * r1;
+            e_dinv_r1 += r1 * f.inv_d[i];
+        }
+        let r1u = if lp.slack[j].is_some() {
+            -r.du[j] + c.u[j] / x.u[j]
+        } else {
+            0.0
+        };
+        e_dinv_r1 += r1u * f.inv_du[j];
+        let b = (-r.p[j] - e_dinv_r1) * f.inv_alpha[j];
+        f.beta[j] = b;
+        dx.u[j] = r1u; // the slack's r1, until dv is known
+        for i in lo..hi {
+            // - q_t beta_t with q = -g / d.
+            rhs_y[lp.cand[i]] += f.gd[i] * b;
+        }
+    }
+    chol_solve(&f.chol, a, rhs_y);
+    for j in 0..lp.t() {
+        let (lo, hi) = (lp.start[j], lp.start[j + 1]);
+        let mut qdy = 0.0;
+        for i in lo..hi {
+            qdy -= f.gd[i] * dx.y[lp.cand[i]];
+        }
+        let dv = f.beta[j] + qdy * f.inv_alpha[j];
+        dx.v[j] = dv;
+        for i in lo..hi {
+            let dyk = dx.y[lp.cand[i]];
+            let dz = (f.r1z[i] + f.g[i] * dyk + dv) * f.inv_d[i];
+            dx.z[i] = dz;
+            let dw = -r.g[i] - dz + dyk;
+            dx.w[i] = dw;
+            dx.lam[i] = (c.w[i] - x.lam[i] * dw) * f.inv_w[i];
+            dx.sz[i] = (c.z[i] - x.sz[i] * dz) * f.inv_z[i];
+        }
+        if lp.slack[j].is_some() {
+            let du = (dx.u[j] + dv) * f.inv_du[j];
+            dx.u[j] = du;
+            dx.su[j] = (c.u[j] - x.su[j] * du) / x.u[j];
+        } else {
+            dx.u[j] = 0.0;
+            dx.su[j] = 0.0;
+        }
+    }
+    let sum_dy: f64 = dx.y.iter().sum();
+    dx.wb = -r.gb - sum_dy;
+    dx.lb = (c.b - x.lb * dx.wb) / x.wb;
+    for k in 0..a {
+        dx.sy[k] = (c.y[k] - x.sy[k] * dx.y[k]) / x.y[k];
+    }
+}
+
+/// Largest step in `(0, 1]` keeping `x + step dx > 0` for all pairs.
+fn max_step(x: &[f64], dx: &[f64], mask: Option<&[Option<f64>]>) -> f64 {
+    let mut step = 1.0f64;
+    for (i, (&xi, &di)) in x.iter().zip(dx).enumerate() {
+        if mask.is_some_and(|m| m[i].is_none()) {
+            continue;
+        }
+        if xi + step * di < 0.0 {
+            step = -xi / di;
+        }
+    }
+    step
+}
+
+fn steps(lp: &Lp, x: &Point, dx: &Point) -> (f64, f64) {
+    let m = Some(lp.slack.as_slice());
+    let p = max_step(&x.z, &dx.z, None)
+        .min(max_step(&x.w, &dx.w, None))
+        .min(max_step(&x.u, &dx.u, m))
+        .min(max_step(&x.y, &dx.y, None))
+        .min(max_step(&[x.wb], &[dx.wb], None));
+    let d = max_step(&x.sz, &dx.sz, None)
+        .min(max_step(&x.lam, &dx.lam, None))
+        .min(max_step(&x.su, &dx.su, m))
+        .min(max_step(&x.sy, &dx.sy, None))
+        .min(max_step(&[x.lb], &[dx.lb], None));
+    (p, d)
+}
+
+/// `sum x s` over all complementary pairs, and their number.
+fn complementarity(lp: &Lp, x: &Point, dx: Option<(&Point, f64, f64)>) -> (f64, usize) {
+    let pair = |a: f64, da: f64, b: f64, db: f64| match dx {
+        Some((_, ap, ad)) => (a + ap * da) * (b + ad * db),
+        None => a * b,
+    };
+    let d = dx.map(|(d, _, _)| d);
+    let mut sum = 0.0;
+    let mut n = 0;
+    for i in 0..lp.nz() {
+        let (dz, dsz, dw, dl) = d.map_or((0.0, 0.0, 0.0, 0.0), |d| {
+            (d.z[i], d.sz[i], d.w[i], d.lam[i])
+        });
+        sum += pair(x.z[i], dz, x.sz[i], dsz) + pair(x.w[i], dw, x.lam[i], dl);
+        n += 2;
+    }
+    for j in 0..lp.t() {
+        if lp.slack[j].is_some() {
+            let (du, dsu) = d.map_or((0.0, 0.0), |d| (d.u[j], d.su[j]));
+            sum += pair(x.u[j], du, x.su[j], dsu);
+            n += 1;
+        }
+    }
+    for k in 0..lp.a {
+        let (dy, dsy) = d.map_or((0.0, 0.0), |d| (d.y[k], d.sy[k]));
+        sum += pair(x.y[k], dy, x.sy[k], dsy);
+        n += 1;
+    }
+    let (dwb, dlb) = d.map_or((0.0, 0.0), |d| (d.wb, d.lb));
+    sum += pair(x.wb, dwb, x.lb, dlb);
+    (sum, n + 1)
+}
+
+/// Exact value of the pruned LP at the repaired `y` of `x` (each observation fills its unit from
+/// its cheapest kept candidates, then its slack) and the dual bound of its `v`: `sum_t v_t -`
+/// (the `s` largest gains `sum_t (v_t - c_kt)_+`), with `v_t` capped at the slack cost.
+fn certificate(lp: &Lp, x: &Point, scratch: &mut (Vec<f64>, Vec<f64>)) -> (f64, f64) {
+    // The same repair as the point returned by `solve`.
+    let all_slack = lp.slack.iter().all(Option::is_some);
+    let y = repair(&x.y, lp.s as usize, all_slack);
+    let gains = &mut scratch.0;
+    gains.clear();
+    gains.resize(lp.a, 0.0);
+    let (mut primal, mut sum_v) = (0.0, 0.0);
+    for j in 0..lp.t() {
+        let (lo, hi) = (lp.start[j], lp.start[j + 1]);
+        let vj = lp.slack[j].map_or(x.v[j], |c| x.v[j].min(c));
+        sum_v += vj;
+        let mut rem = 1.0f64;
+        for i in lo..hi {
+            let (k, c) = (lp.cand[i], lp.cost[i]);
+            gains[k] += (vj - c).max(0.0);
+            if rem > 0.0 {
+                let take = y[k].min(rem);
+                primal += take * c;
+                rem -= take;
+            }
+        }
+        if rem > 0.0 {
+            // Without a slack this is rounding only (`repair` keeps sum y >= 1).
+            let c = lp.slack[j].unwrap_or(if hi > lo { lp.cost[hi - 1] } else { 0.0 });
+            primal += rem * c;
+        }
+    }
+    let top = &mut scratch.1;
+    top.clear();
+    top.extend_from_slice(gains);
+    top.sort_by(|p, q| q.total_cmp(p));
+    let dual = sum_v - top.iter().take(lp.s as usize).sum::<f64>();
+    (primal, dual)
+}
+
+/// `x += (ap, ad) dx`: primal step `ap` on `z, w, u, y, w_b`, dual step `ad` on the rest.
+fn take_step(lp: &Lp, x: &mut Point, dx: &Point, ap: f64, ad: f64) {
+    axpy(&mut x.z, ap, &dx.z);
+    axpy(&mut x.w, ap, &dx.w);
+    axpy(&mut x.y, ap, &dx.y);
+    x.wb += ap * dx.wb;
+    axpy(&mut x.sz, ad, &dx.sz);
+    axpy(&mut x.lam, ad, &dx.lam);
+    axpy(&mut x.sy, ad, &dx.sy);
+    axpy(&mut x.v, ad, &dx.v);
+    x.lb += ad * dx.lb;
+    for j in 0..lp.t() {
+        if lp.slack[j].is_some() {
+            x.u[j] += ap * dx.u[j];
+            x.su[j] += ad * dx.su[j];
+        }
+    }
+}
+
+fn axpy(x: &mut [f64], alpha: f64, d: &[f64]) {
+    x.iter_mut().zip(d).for_each(|(x, d)| *x += alpha * d);
+}
+
+/// Solves the pruned restricted LP over `a` active candidates with budget `s`. `None` when the
+/// method does not reach its tolerance within its iteration limit (or breaks down numerically).
+pub(crate) fn solve(pr: &Pruned, a: usize, s: usize) -> Option<IpmSolution> {
+    let lp = Lp::new(pr, a, s);
+    let (t, nz) = (lp.t(), lp.nz());
+    let mut x = Point::start(&lp);
+    let mut dx = Point::zeros(&lp);
+    let mut r = Residuals {
+        dz: vec![0.0; nz],
+        du: vec![0.0; t],
+        dy: vec![0.0; a],
+        p: vec![0.0; t],
+        g: vec![0.0; nz],
+        gb: 0.0,
+    };
+    let mut c = Compl {
+        z: vec![0.0; nz],
+        u: vec![0.0; t],
+        y: vec![0.0; a],
+        w: vec![0.0; nz],
+        b: 0.0,
+    };
+    let mut f = Reduced::new(&lp);
+    let mut cert_scratch = (Vec::new(), Vec::new());
+    let mut best: Option<(f64, usize, Point)> = None;
+    let all_slack = lp.slack.iter().all(Option::is_some);
+    let finish = |x: Point, it: usize| IpmSolution {
+        y: repair(&x.y, s, all_slack),
+        v: x.v.iter().map(|v| v * lp.scale).collect(),
+        iterations: it,
+    };
+    for it in 0..MAX_ITER {
+        residuals(&lp, &x, &mut r);
+        let (comp, ncomp) = complementarity(&lp, &x, None);
+        let mu = comp / ncomp as f64;
+        // Stop on the certificate the caller needs: the value of the repaired primal point
+        // against the dual bound of `v` (valid for any `v`), both exact for the pruned LP.
+        let (primal, dual) = certificate(&lp, &x, &mut cert_scratch);
+        // A gap at the rounding level of T unit costs counts as closed (optimum near zero).
+        let floor = 1e-14 * t as f64;
+        let gap = (primal - dual) / primal.abs().max(floor / TOL);
+        if !gap.is_finite() || !mu.is_finite() {
+            break;
+        }
+        if gap <= TOL {
+            return Some(finish(x, it));
+        }
+        match &best {
+            Some((g, _, _)) if *g <= gap => {}
+            _ => best = Some((gap, it, x.clone())),
+        }
+        if best
+            .as_ref()
+            .is_some_and(|(g, i, _)| *g <= STALL_BELOW && it >= i + STALL)
+        {
+            break;
+        }
+        if !factor(&lp, &x, &mut f) {
+            break;
+        }
+        // Predictor (affine scaling): drive every product to zero.
+        for i in 0..nz {
+            c.z[i] = -x.z[i] * x.sz[i];
+            c.w[i] = -x.w[i] * x.lam[i];
+        }
+        for j in 0..t {
+            c.u[j] = if lp.slack[j].is_some() {
+                -x.u[j] * x.su[j]
+            } else {
+                0.0
+            };
+        }
+        for k in 0..a {
+            c.y[k] = -x.y[k] * x.sy[k];
+        }
+        c.b = -x.wb * x.lb;
+        direction(&lp, &x, &r, &mut f, &c, &mut dx);
+        let (ap, ad) = steps(&lp, &x, &dx);
+        let (comp_aff, _) = complementarity(&lp, &x, Some((&dx, ap, ad)));
+        let sigma = (comp_aff / comp).clamp(0.0, 1.0).powi(3);
+        let target = sigma * mu;
+        // Corrector: centring plus Mehrotra's second-order term.
+        for i in 0..nz {
+            c.z[i] = target - x.z[i] * x.sz[i] - dx.z[i] * dx.sz[i];
+            c.w[i] = target - x.w[i] * x.lam[i] - dx.w[i] * dx.lam[i];
+        }
+        for j in 0..t {
+            c.u[j] = if lp.slack[j].is_some() {
+                target - x.u[j] * x.su[j] - dx.u[j] * dx.su[j]
+            } else {
+                0.0
+            };
+        }
+        for k in 0..a {
+            c.y[k] = target - x.y[k] * x.sy[k] - dx.y[k] * dx.sy[k];
+        }
+        c.b = target - x.wb * x.lb - dx.wb * dx.lb;
+        direction(&lp, &x, &r, &mut f, &c, &mut dx);
+        let (ap, ad) = steps(&lp, &x, &dx);
+        let (ap, ad) = ((0.995 * ap).min(1.0), (0.995 * ad).min(1.0));
+        take_step(&lp, &mut x, &dx, ap, ad);
+    }
+    best.filter(|(m, _, _)| *m <= ACCEPT)
+        .map(|(_, it, x)| finish(x, it))
+}
+
+/// The pruned restricted LP of [`crate::lp::solve_lp`] (same arguments and meaning) by the
+/// interior-point method; `None` when it does not converge (the caller falls back to Clarabel).
+pub(crate) fn solve_restricted(
+    rows: &[f64],
+    a: usize,
+    t: usize,
+    s: usize,
+    rho: Option<f64>,
+    keep: &[usize],
+) -> Option<LpSolution> {
+    let pr = Pruned::new(rows, a, t, rho, keep);
+    let sol = solve(&pr, a, s)?;
+    let y = repair(&sol.y, s, rho.is_some());
+    let mut order = Vec::with_capacity(a);
+    let primal = primal_value(rows, a, t, &y, rho, &mut order);
+    let fractional = y.iter().any(|&x| x > 1e-6 && x < 1.0 - 1e-6);
+    Some(LpSolution {
+        y,
+        v: sol.v,
+        primal,
+        fractional,
+        status: clarabel::solver::SolverStatus::Solved,
+        iterations: sol.iterations,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lp::solve_lp;
+    use proptest::prelude::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(32))]
+
+        /// The reduced Newton direction solves the full linearised KKT system: after a unit step
+        /// every linear residual vanishes and every product `x_i s_i` moves to its target to
+        /// first order.
+        #[test]
+        fn newton_direction_solves_the_kkt_system(seed in 0u64..1_000_000, a in 1usize..7,
+                                                  t in 1usize..20, s in 1usize..4,
+                                                  keep in 1usize..5, with_rho in any::<bool>()) {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let rows: Vec<f64> = (0..a * t).map(|_| rng.random::<f64>() * 3.0).collect();
+            let rho = with_rho.then_some(2.0);
+            let pr = Pruned::new(&rows, a, t, rho, &vec![keep; t]);
+            let lp = Lp::new(&pr, a, s.min(a));
+            let mut x = Point::start(&lp);
+            // A generic interior point: perturb every positive quantity.
+            let mut jiggle = |v: &mut Vec<f64>| v.iter_mut().for_each(|e| *e *= rng.random_range(0.5..2.0));
+            jiggle(&mut x.z); jiggle(&mut x.w); jiggle(&mut x.y); jiggle(&mut x.sz);
+            jiggle(&mut x.lam); jiggle(&mut x.sy); jiggle(&mut x.u); jiggle(&mut x.su);
+            jiggle(&mut x.v);
+            let nz = lp.nz();
+            let mut r = Residuals { dz: vec![0.0; nz], du: vec![0.0; t], dy: vec![0.0; a],
+                                    p: vec![0.0; t], g: vec![0.0; nz], gb: 0.0 };
+            residuals(&lp, &x, &mut r);
+            let mut f = Reduced::new(&lp);
+            prop_assert!(factor(&lp, &x, &mut f));
+            let target = 0.1;
+            let c = Compl {
+                z: (0..nz).map(|i| target - x.z[i] * x.sz[i]).collect(),
+                u: (0..t).map(|j| target - x.u[j] * x.su[j]).collect(),
+                y: (0..a).map(|k| target - x.y[k] * x.sy[k]).collect(),
+                w: (0..nz).map(|i| target - x.w[i] * x.lam[i]).collect(),
+                b: target - x.wb * x.lb,
+            };
+            let mut dx = Point::zeros(&lp);
+            direction(&lp, &x, &r, &mut f, &c, &mut dx);
+            let mut x1 = x.clone();
+            take_step(&lp, &mut x1, &dx, 1.0, 1.0);
+            let mut r1 = Residuals { dz: vec![0.0; nz], du: vec![0.0; t], dy: vec![0.0; a],
+                                     p: vec![0.0; t], g: vec![0.0; nz], gb: 0.0 };
+            residuals(&lp, &x1, &mut r1);
+            let tol = 1e-9;
+            for v in [&r1.dz, &r1.du, &r1.dy, &r1.p, &r1.g] {
+                prop_assert!(v.iter().all(|e| e.abs() <= tol), "residual {v:?}");
+            }
+            prop_assert!(r1.gb.abs() <= tol);
+            for i in 0..nz {
+                let lin = x.z[i] * dx.sz[i] + x.sz[i] * dx.z[i];
+                prop_assert!((lin - c.z[i]).abs() <= tol);
+                let lin = x.w[i] * dx.lam[i] + x.lam[i] * dx.w[i];
+                prop_assert!((lin - c.w[i]).abs() <= tol);
+            }
+            for k in 0..a {
+                prop_assert!((x.y[k] * dx.sy[k] + x.sy[k] * dx.y[k] - c.y[k]).abs() <= tol);
+            }
+            prop_assert!((x.wb * dx.lb + x.lb * dx.wb - c.b).abs() <= tol);
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// The interior-point optimum of the pruned restricted LP equals Clarabel's (primal value
+        /// and dual value of its `v`), on random losses and on small integer-valued ones (ties,
+        /// fractional optima), with and without slacks and outlier cost.
+        #[test]
+        fn restricted_value_equals_clarabel(seed in 0u64..1_000_000, family in 0u8..3,
+                                            a in 1usize..9, t in 1usize..40, s in 1usize..4,
+                                            keep in 1usize..6, with_rho in any::<bool>()) {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let rows: Vec<f64> = (0..a * t)
+                .map(|_| match family {
+                    0 => rng.random::<f64>() * 3.0,
+                    1 => [0.0, 1.0, 4.0][rng.random_range(0..3)],
+                    _ => 10f64.powf(rng.random_range(-4.0..4.0)),
+                })
+                .collect();
+            let rho = with_rho.then_some(2.0);
+            let s = s.min(a);
+            let keep = vec![keep; t];
+            let reference = solve_lp(&rows, a, t, s, rho, &keep).unwrap();
+            let pr = Pruned::new(&rows, a, t, rho, &keep);
+            let ours = solve(&pr, a, s).expect("interior point converged");
+            let value = |y: &[f64]| (0..t).map(|j| pr.phi(j, y).0).sum::<f64>();
+            let all_slack = pr.slack.iter().all(|c| c.is_finite());
+            let f_ref = value(&repair(&reference.y, s, all_slack));
+            let f_ours = value(&ours.y);
+            // Dual value of v in the pruned dual: sum v - (s largest gains), v capped by slacks.
+            let mut gk = vec![0.0; a];
+            let mut sum_v = 0.0;
+            for j in 0..t {
+                let vj = ours.v[j].min(pr.slack[j]);
+                sum_v += vj;
+                for i in pr.range(j) {
+                    gk[pr.idx[i] as usize] += (vj - pr.loss[i]).max(0.0);
+                }
+            }
+            gk.sort_by(|p, q| q.total_cmp(p));
+            let dual = sum_v - gk[..s].iter().sum::<f64>();
+            // Weak duality against Clarabel's primal, our own certificate (primal-dual gap), and
+            // agreement of the two solvers (Clarabel's default accuracy is about 1e-8).
+            let scale = f_ref.abs().max(1.0);
+            prop_assert!(dual <= f_ref + 1e-9 * scale, "dual {dual} above clarabel's primal {f_ref}");
+            prop_assert!(f_ours - dual <= 1e-8 * scale, "gap: primal {f_ours} dual {dual}");
+            prop_assert!((f_ours - f_ref).abs() <= 1e-6 * scale, "ours {f_ours} clarabel {f_ref}");
+        }
+    }
+}
