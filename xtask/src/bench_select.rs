@@ -28,6 +28,10 @@ pub struct Args {
     /// Also run every size with 5% gross output outliers (plain loss, and with outlier cost).
     #[arg(long)]
     outliers: bool,
+    /// Run only these variants (comma separated: clean, outliers, outliers+rho; default all
+    /// that `--outliers` enables).
+    #[arg(long, value_delimiter = ',')]
+    only: Vec<String>,
     /// Number of modes s.
     #[arg(long, default_value_t = 3)]
     modes: usize,
@@ -310,6 +314,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.outliers {
         variants.push(("outliers", true, false));
         variants.push(("outliers+rho", true, true));
+    }
+    if !args.only.is_empty() {
+        for o in &args.only {
+            if !["clean", "outliers", "outliers+rho"].contains(&o.as_str()) {
+                anyhow::bail!("--only: expected clean, outliers or outliers+rho, got {o}");
+            }
+        }
+        variants = [
+            ("clean", false, false),
+            ("outliers", true, false),
+            ("outliers+rho", true, true),
+        ]
+        .into_iter()
+        .filter(|v| args.only.iter().any(|o| o == v.0))
+        .collect();
     }
     let restricted = match args.restricted.as_str() {
         "interior-point" => RestrictedSolver::InteriorPoint,

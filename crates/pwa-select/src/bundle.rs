@@ -21,8 +21,6 @@ use crate::pruned::Pruned;
 
 /// Observations per parallel task (fixed: results do not depend on the number of threads).
 const OBS_CHUNK: usize = 256;
-/// Relative gap between the best cut point and the master value at which the method stops.
-const REL_TOL: f64 = 1e-10;
 
 impl Pruned {
     /// `f(y)` and a subgradient `g` (`g.len() == a`); `parts` is `chunks x (a + 1)` scratch.
@@ -146,8 +144,9 @@ fn master(
 }
 
 /// Solves the pruned restricted LP of [`crate::lp::solve_lp`] (same arguments) by cutting planes,
-/// starting from `y0` (any vector; repaired to be feasible). `None` when the method stalls or
-/// hits `max_cuts`: the caller falls back to Clarabel.
+/// starting from `y0` (any vector; repaired to be feasible), until the best cut point is within
+/// the relative `tol` of the master value. `None` when the method stalls or hits `max_cuts`: the
+/// caller falls back to another solver.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn solve_restricted(
     rows: &[f64],
@@ -159,6 +158,7 @@ pub(crate) fn solve_restricted(
     y0: &[f64],
     warm: &mut Vec<Vec<f64>>,
     max_cuts: usize,
+    tol: f64,
 ) -> Result<Option<LpSolution>, SelectError> {
     assert_eq!(rows.len(), a * t);
     assert_eq!(y0.len(), a);
@@ -197,7 +197,7 @@ pub(crate) fn solve_restricted(
         if f < best.0 {
             best = (f, y.clone());
         }
-        if !mu.is_empty() && best.0 - theta <= REL_TOL * best.0.abs().max(1e-12) {
+        if !mu.is_empty() && best.0 - theta <= tol * best.0.abs().max(1e-12) {
             converged = true;
             break;
         }
@@ -300,7 +300,7 @@ mod tests {
             let keep = vec![keep; t];
             let reference = solve_lp(&rows, a, t, s, rho, &keep).unwrap();
             let y0 = vec![0.0; a];
-            let ours = solve_restricted(&rows, a, t, s, rho, &keep, &y0, &mut Vec::new(), 10_000).unwrap().expect("converged");
+            let ours = solve_restricted(&rows, a, t, s, rho, &keep, &y0, &mut Vec::new(), 10_000, 1e-10).unwrap().expect("converged");
             let f_ref = pruned_value(&rows, a, t, rho, &keep, &reference.y);
             let f_ours = pruned_value(&rows, a, t, rho, &keep, &ours.y);
             prop_assert!((f_ours - f_ref).abs() <= 1e-7 * f_ref.abs().max(1.0),

@@ -21,20 +21,34 @@
 //! ```
 //!
 //! with `g = lam / w`, `d_j = s_zj / z_j + g_j`, `alpha_t = sum_{j in t} 1 / d_j + u_t / s_ut` and
-//! `q_t` the vector of `-g_j / d_j` at `k_j`. Forming `S` costs `sum_t |t|^2` (at most
-//! `T keep^2`), factoring it `|A|^3 / 3`: an iteration is a few milliseconds even at
-//! `T = 50,000`, and the whole solve is some tens of iterations. See `docs/selection.md`.
+//! `q_t` the vector of `-g_j / d_j` at `k_j`. Forming `S` costs `sum_t |t|^2 / 2` (at most
+//! `T keep^2 / 2`, in parallel over blocks of observations), factoring it `|A|^3 / 3`; the rest
+//! of an iteration is a few sequential passes over the kept pairs. Mehrotra's corrector is
+//! followed by up to three Gondzio centrality correctors. Measured on the fractional restricted
+//! LPs of `bench-select` at `T = 8000` (up to 440,000 pairs): 50-80 iterations of 40-80 ms.
+//! See `docs/selection.md`.
 
 use crate::lp::{LpSolution, primal_value, repair};
 use crate::pruned::Pruned;
+use rayon::prelude::*;
 
 /// Iteration limit; the caller falls back to another solver beyond it.
 const MAX_ITER: usize = 150;
-/// Primal infeasibility, dual infeasibility (relative to `1 + lam_b`) and relative gap at which the method stops (scaled problem, costs in `[-1, 1]`).
-const TOL: f64 = 1e-9;
-/// Accuracy below which a stalled run is still returned (its `v` is then a little less tight;
-/// the caller's bound is valid for any `v`).
-const ACCEPT: f64 = 1e-7;
+/// A stalled run is still returned when its certified gap is within this factor of the requested
+/// one (its `v` is then a little less tight; the caller's bound is valid for any `v`).
+const ACCEPT_FACTOR: f64 = 100.0;
+const MU0_COST: f64 = 1.0;
+/// Gondzio's centrality correctors: at most `CORRECTORS` per iteration, each aiming at steps
+/// `STEP_AIM` longer, pulling products into `[B_MIN, B_MAX]` times the target, kept while the
+/// sum of the step lengths grows by a factor `1 + STEP_GAIN`.
+const CORRECTORS: usize = 3;
+const STEP_AIM: f64 = 0.2;
+const B_MIN: f64 = 0.1;
+const B_MAX: f64 = 10.0;
+const STEP_GAIN: f64 = 0.01;
+/// Observations per block of the parallel formation of `S` (fixed: the sum over blocks is taken
+/// in block order, so the result does not depend on the number of threads).
+const OBS_CHUNK: usize = 256;
 /// Iterations without improvement of the best merit after which the method stops, once that
 /// gap is below `STALL_BELOW` (early on, the gap is not monotone).
 const STALL: usize = 5;
@@ -168,8 +182,17 @@ impl Point {
             })
             .collect();
         let mean_min = mins.iter().sum::<f64>() / mins.len().max(1) as f64;
-        let mean_z = p.z.iter().sum::<f64>() / p.z.len().max(1) as f64;
-        let mu0 = (mean_min.abs() + 1e-6) * mean_z;
+        // The mean primal value over z, the slacks in use and y (never zero: y0 > 0, even when
+        // no pair is kept at all).
+        let slacks = (0..lp.t()).filter(|&j| lp.slack[j].is_some());
+        let (sum_x, n_x) = slacks.fold(
+            (
+                p.z.iter().sum::<f64>() + p.y.iter().sum::<f64>(),
+                p.z.len() + p.y.len(),
+            ),
+            |(sx, nx), j| (sx + p.u[j], nx + 1),
+        );
+        let mu0 = (mean_min.abs().max(MU0_COST) + 1e-6) * sum_x / n_x as f64;
         p.v.copy_from_slice(&mins);
         for i in 0..p.z.len() {
             p.sz[i] = mu0 / p.z[i];
@@ -235,81 +258,150 @@ struct Compl {
     b: f64,
 }
 
-/// The factored reduced system at one iterate (reciprocals precomputed: divisions dominate
-/// otherwise).
+impl Compl {
+    fn zeros(lp: &Lp) -> Self {
+        Self {
+            z: vec![0.0; lp.nz()],
+            u: vec![0.0; lp.t()],
+            y: vec![0.0; lp.a],
+            w: vec![0.0; lp.nz()],
+            b: 0.0,
+        }
+    }
+}
+
+/// Scaling quantities of one kept pair at an iterate (reciprocals precomputed: divisions
+/// dominate otherwise).
+#[derive(Clone, Copy, Default)]
+struct PairScale {
+    /// `g = lam / w`, `1 / d`, `g / d`, `1 / z`, `1 / w`.
+    g: f64,
+    inv_d: f64,
+    gd: f64,
+    inv_z: f64,
+    inv_w: f64,
+}
+
+/// Scaling quantities of one observation: `1 / alpha_t` and `u_t / s_ut` (0 without slack).
+#[derive(Clone, Copy, Default)]
+struct ObsScale {
+    inv_alpha: f64,
+    inv_du: f64,
+}
+
+/// The factored reduced system at one iterate.
 struct Reduced {
-    /// Per pair: `g = lam / w`, `1 / d`, `g / d`, `1 / z`, `1 / w`.
-    g: Vec<f64>,
-    inv_d: Vec<f64>,
-    gd: Vec<f64>,
-    inv_z: Vec<f64>,
-    inv_w: Vec<f64>,
-    /// Per observation: `1 / alpha_t` and `u_t / s_ut` (0 without slack).
-    inv_alpha: Vec<f64>,
-    inv_du: Vec<f64>,
+    pair: Vec<PairScale>,
+    obs: Vec<ObsScale>,
     /// Cholesky factor of `S` (lower, row-major `a x a`).
     chol: Vec<f64>,
-    /// Scratch: `r1` of every pair, `beta` of every observation.
+    /// Scratch: `r1` of every pair, `beta` of every observation, the per-block parts of `S`.
     r1z: Vec<f64>,
     beta: Vec<f64>,
+    parts: Vec<f64>,
 }
 
 impl Reduced {
     fn new(lp: &Lp) -> Self {
         let (nz, t, a) = (lp.nz(), lp.t(), lp.a);
         Self {
-            g: vec![0.0; nz],
-            inv_d: vec![0.0; nz],
-            gd: vec![0.0; nz],
-            inv_z: vec![0.0; nz],
-            inv_w: vec![0.0; nz],
-            inv_alpha: vec![0.0; t],
-            inv_du: vec![0.0; t],
+            pair: vec![PairScale::default(); nz],
+            obs: vec![ObsScale::default(); t],
             chol: vec![0.0; a * a],
             r1z: vec![0.0; nz],
             beta: vec![0.0; t],
+            parts: Vec::new(),
         }
     }
 }
 
-/// Forms and factors `S` at `x`; `false` if it is not numerically positive definite.
+/// Forms and factors `S` at `x`; `false` if it is not numerically positive definite. Only the
+/// lower triangle is formed (the Cholesky reads no more); the per-observation terms are summed
+/// over fixed blocks of observations in parallel, then the blocks in order.
 fn factor(lp: &Lp, x: &Point, f: &mut Reduced) -> bool {
     let a = lp.a;
-    let sm = &mut f.chol;
+    let t = lp.t();
     let gb = x.lb / x.wb;
+    let nchunks = t.div_ceil(OBS_CHUNK);
+    f.parts.resize(nchunks * a * a, 0.0);
+    // Each block of observations writes its own ranges of pairs and observations, and its own
+    // part of S.
+    let pair_lo = |c: usize| lp.start[(c * OBS_CHUNK).min(t)];
+    let mut blocks = Vec::with_capacity(nchunks);
+    let (mut pair, mut obs, mut parts) = (
+        f.pair.as_mut_slice(),
+        f.obs.as_mut_slice(),
+        f.parts.as_mut_slice(),
+    );
+    for c in 0..nchunks {
+        let np = pair_lo(c + 1) - pair_lo(c);
+        let no = ((c + 1) * OBS_CHUNK).min(t) - c * OBS_CHUNK;
+        let (p0, p1) = std::mem::take(&mut pair).split_at_mut(np);
+        let (o0, o1) = std::mem::take(&mut obs).split_at_mut(no);
+        let (s0, s1) = std::mem::take(&mut parts).split_at_mut(a * a);
+        (pair, obs, parts) = (p1, o1, s1);
+        blocks.push((c, p0, o0, s0));
+    }
+    blocks.into_par_iter().for_each(|(c, pair, obs, sm)| {
+        sm.iter_mut().for_each(|e| *e = 0.0);
+        // `q_t` scattered into a dense vector: each pair's row of the outer product is then one
+        // contiguous multiply-add over the lower triangle (vectorised, no branches).
+        let mut qd = vec![0.0; a];
+        let base = pair_lo(c);
+        for (jl, o) in obs.iter_mut().enumerate() {
+            let j = c * OBS_CHUNK + jl;
+            let (lo, hi) = (lp.start[j], lp.start[j + 1]);
+            let mut al = 0.0;
+            for i in lo..hi {
+                let inv_w = 1.0 / x.w[i];
+                let inv_z = 1.0 / x.z[i];
+                let g = x.lam[i] * inv_w;
+                let bz = x.sz[i] * inv_z;
+                let inv_d = 1.0 / (bz + g);
+                pair[i - base] = PairScale {
+                    g,
+                    inv_d,
+                    gd: g * inv_d,
+                    inv_z,
+                    inv_w,
+                };
+                al += inv_d;
+                let k = lp.cand[i];
+                sm[k * a + k] += g * bz * inv_d;
+            }
+            o.inv_du = if lp.slack[j].is_some() {
+                x.u[j] / x.su[j]
+            } else {
+                0.0
+            };
+            al += o.inv_du;
+            o.inv_alpha = 1.0 / al;
+            for i in lo..hi {
+                qd[lp.cand[i]] = pair[i - base].gd;
+            }
+            for i1 in lo..hi {
+                let k1 = lp.cand[i1];
+                let q1 = pair[i1 - base].gd * o.inv_alpha;
+                let row = &mut sm[k1 * a..k1 * a + k1 + 1];
+                for (e, &q2) in row.iter_mut().zip(&qd[..=k1]) {
+                    *e += q1 * q2;
+                }
+            }
+            for i in lo..hi {
+                qd[lp.cand[i]] = 0.0;
+            }
+        }
+    });
+    let (sm, parts) = (&mut f.chol, &f.parts);
     sm.iter_mut().for_each(|e| *e = gb);
     for k in 0..a {
         sm[k * a + k] += x.sy[k] / x.y[k];
     }
-    for j in 0..lp.t() {
-        let (lo, hi) = (lp.start[j], lp.start[j + 1]);
-        let mut al = 0.0;
-        for i in lo..hi {
-            let inv_w = 1.0 / x.w[i];
-            let inv_z = 1.0 / x.z[i];
-            let gi = x.lam[i] * inv_w;
-            let bz = x.sz[i] * inv_z;
-            let inv_d = 1.0 / (bz + gi);
-            f.g[i] = gi;
-            f.inv_d[i] = inv_d;
-            f.gd[i] = gi * inv_d;
-            f.inv_z[i] = inv_z;
-            f.inv_w[i] = inv_w;
-            al += inv_d;
-            let k = lp.cand[i];
-            sm[k * a + k] += gi * bz * inv_d;
-        }
-        if lp.slack[j].is_some() {
-            f.inv_du[j] = x.u[j] / x.su[j];
-            al += f.inv_du[j];
-        }
-        let inv_al = 1.0 / al;
-        f.inv_alpha[j] = inv_al;
-        for i1 in lo..hi {
-            let row = lp.cand[i1] * a;
-            let q1 = f.gd[i1] * inv_al;
-            for i2 in lo..hi {
-                sm[row + lp.cand[i2]] += q1 * f.gd[i2];
+    for part in parts.chunks_exact(a * a) {
+        for k1 in 0..a {
+            let row = k1 * a;
+            for k2 in 0..=k1 {
+                sm[row + k2] += part[row + k2];
             }
         }
     }
@@ -373,25 +465,25 @@ fn direction(lp: &Lp, x: &Point, r: &Residuals, f: &mut Reduced, c: &Compl, dx: 
         let (lo, hi) = (lp.start[j], lp.start[j + 1]);
         let mut e_dinv_r1 = 0.0;
         for i in lo..hi {
-            let rho = (x.lam[i] * r.g[i] + c.w[i]) * f.inv_w[i];
-            let r1 = -r.dz[i] - rho + c.z[i] * f.inv_z[i];
+            let rho = (x.lam[i] * r.g[i] + c.w[i]) * f.pair[i].inv_w;
+            let r1 = -r.dz[i] - rho + c.z[i] * f.pair[i].inv_z;
             f.r1z[i] = r1;
             // rho enters r1_y; - (C' D^-1 r1)_k = + g r1 / d.
-            rhs_y[lp.cand[i]] += rho + f.gd[i] * r1;
-            e_dinv_r1 += r1 * f.inv_d[i];
+            rhs_y[lp.cand[i]] += rho + f.pair[i].gd * r1;
+            e_dinv_r1 += r1 * f.pair[i].inv_d;
         }
         let r1u = if lp.slack[j].is_some() {
             -r.du[j] + c.u[j] / x.u[j]
         } else {
             0.0
         };
-        e_dinv_r1 += r1u * f.inv_du[j];
-        let b = (-r.p[j] - e_dinv_r1) * f.inv_alpha[j];
+        e_dinv_r1 += r1u * f.obs[j].inv_du;
+        let b = (-r.p[j] - e_dinv_r1) * f.obs[j].inv_alpha;
         f.beta[j] = b;
         dx.u[j] = r1u; // the slack's r1, until dv is known
         for i in lo..hi {
             // - q_t beta_t with q = -g / d.
-            rhs_y[lp.cand[i]] += f.gd[i] * b;
+            rhs_y[lp.cand[i]] += f.pair[i].gd * b;
         }
     }
     chol_solve(&f.chol, a, rhs_y);
@@ -399,21 +491,21 @@ fn direction(lp: &Lp, x: &Point, r: &Residuals, f: &mut Reduced, c: &Compl, dx: 
         let (lo, hi) = (lp.start[j], lp.start[j + 1]);
         let mut qdy = 0.0;
         for i in lo..hi {
-            qdy -= f.gd[i] * dx.y[lp.cand[i]];
+            qdy -= f.pair[i].gd * dx.y[lp.cand[i]];
         }
-        let dv = f.beta[j] + qdy * f.inv_alpha[j];
+        let dv = f.beta[j] + qdy * f.obs[j].inv_alpha;
         dx.v[j] = dv;
         for i in lo..hi {
             let dyk = dx.y[lp.cand[i]];
-            let dz = (f.r1z[i] + f.g[i] * dyk + dv) * f.inv_d[i];
+            let dz = (f.r1z[i] + f.pair[i].g * dyk + dv) * f.pair[i].inv_d;
             dx.z[i] = dz;
             let dw = -r.g[i] - dz + dyk;
             dx.w[i] = dw;
-            dx.lam[i] = (c.w[i] - x.lam[i] * dw) * f.inv_w[i];
-            dx.sz[i] = (c.z[i] - x.sz[i] * dz) * f.inv_z[i];
+            dx.lam[i] = (c.w[i] - x.lam[i] * dw) * f.pair[i].inv_w;
+            dx.sz[i] = (c.z[i] - x.sz[i] * dz) * f.pair[i].inv_z;
         }
         if lp.slack[j].is_some() {
-            let du = (dx.u[j] + dv) * f.inv_du[j];
+            let du = (dx.u[j] + dv) * f.obs[j].inv_du;
             dx.u[j] = du;
             dx.su[j] = (c.u[j] - x.su[j] * du) / x.u[j];
         } else {
@@ -555,7 +647,9 @@ fn axpy(x: &mut [f64], alpha: f64, d: &[f64]) {
 
 /// Solves the pruned restricted LP over `a` active candidates with budget `s`. `None` when the
 /// method does not reach its tolerance within its iteration limit (or breaks down numerically).
-pub(crate) fn solve(pr: &Pruned, a: usize, s: usize) -> Option<IpmSolution> {
+/// `tol` is the relative gap between the value of the repaired primal point and the dual bound of
+/// `v` at which it stops.
+pub(crate) fn solve(pr: &Pruned, a: usize, s: usize, tol: f64) -> Option<IpmSolution> {
     let lp = Lp::new(pr, a, s);
     let (t, nz) = (lp.t(), lp.nz());
     let mut x = Point::start(&lp);
@@ -568,13 +662,9 @@ pub(crate) fn solve(pr: &Pruned, a: usize, s: usize) -> Option<IpmSolution> {
         g: vec![0.0; nz],
         gb: 0.0,
     };
-    let mut c = Compl {
-        z: vec![0.0; nz],
-        u: vec![0.0; t],
-        y: vec![0.0; a],
-        w: vec![0.0; nz],
-        b: 0.0,
-    };
+    let mut c = Compl::zeros(&lp);
+    let mut c2 = Compl::zeros(&lp);
+    let mut dx2 = Point::zeros(&lp);
     let mut f = Reduced::new(&lp);
     let mut cert_scratch = (Vec::new(), Vec::new());
     let mut best: Option<(f64, usize, Point)> = None;
@@ -593,11 +683,11 @@ pub(crate) fn solve(pr: &Pruned, a: usize, s: usize) -> Option<IpmSolution> {
         let (primal, dual) = certificate(&lp, &x, &mut cert_scratch);
         // A gap at the rounding level of T unit costs counts as closed (optimum near zero).
         let floor = 1e-14 * t as f64;
-        let gap = (primal - dual) / primal.abs().max(floor / TOL);
+        let gap = (primal - dual) / primal.abs().max(floor / tol);
         if !gap.is_finite() || !mu.is_finite() {
             break;
         }
-        if gap <= TOL {
+        if gap <= tol {
             return Some(finish(x, it));
         }
         match &best {
@@ -651,11 +741,50 @@ pub(crate) fn solve(pr: &Pruned, a: usize, s: usize) -> Option<IpmSolution> {
         }
         c.b = target - x.wb * x.lb - dx.wb * dx.lb;
         direction(&lp, &x, &r, &mut f, &c, &mut dx);
-        let (ap, ad) = steps(&lp, &x, &dx);
+        let (mut ap, mut ad) = steps(&lp, &x, &dx);
+        // Gondzio's centrality correctors: aim at longer steps, pull the products of that trial
+        // point back into [B_MIN, B_MAX] target, keep the corrected direction while it lengthens
+        // the steps (one more back-substitution each; the factorisation is reused).
+        for _ in 0..CORRECTORS {
+            let (tp, td) = ((ap + STEP_AIM).min(1.0), (ad + STEP_AIM).min(1.0));
+            let corr = |xi: f64, dxi: f64, si: f64, dsi: f64| {
+                let p = (xi + tp * dxi) * (si + td * dsi);
+                if p < B_MIN * target {
+                    B_MIN * target - p
+                } else if p > B_MAX * target {
+                    (B_MAX * target - p).max(-B_MAX * target)
+                } else {
+                    0.0
+                }
+            };
+            for i in 0..nz {
+                c2.z[i] = c.z[i] + corr(x.z[i], dx.z[i], x.sz[i], dx.sz[i]);
+                c2.w[i] = c.w[i] + corr(x.w[i], dx.w[i], x.lam[i], dx.lam[i]);
+            }
+            for j in 0..t {
+                c2.u[j] = if lp.slack[j].is_some() {
+                    c.u[j] + corr(x.u[j], dx.u[j], x.su[j], dx.su[j])
+                } else {
+                    0.0
+                };
+            }
+            for k in 0..a {
+                c2.y[k] = c.y[k] + corr(x.y[k], dx.y[k], x.sy[k], dx.sy[k]);
+            }
+            c2.b = c.b + corr(x.wb, dx.wb, x.lb, dx.lb);
+            direction(&lp, &x, &r, &mut f, &c2, &mut dx2);
+            let (ap2, ad2) = steps(&lp, &x, &dx2);
+            if ap2 + ad2 < (1.0 + STEP_GAIN) * (ap + ad) {
+                break;
+            }
+            std::mem::swap(&mut dx, &mut dx2);
+            std::mem::swap(&mut c, &mut c2);
+            (ap, ad) = (ap2, ad2);
+        }
         let (ap, ad) = ((0.995 * ap).min(1.0), (0.995 * ad).min(1.0));
         take_step(&lp, &mut x, &dx, ap, ad);
     }
-    best.filter(|(m, _, _)| *m <= ACCEPT)
+    best.filter(|(m, _, _)| *m <= ACCEPT_FACTOR * tol)
         .map(|(_, it, x)| finish(x, it))
 }
 
@@ -668,9 +797,10 @@ pub(crate) fn solve_restricted(
     s: usize,
     rho: Option<f64>,
     keep: &[usize],
+    tol: f64,
 ) -> Option<LpSolution> {
     let pr = Pruned::new(rows, a, t, rho, keep);
-    let sol = solve(&pr, a, s)?;
+    let sol = solve(&pr, a, s, tol)?;
     let y = repair(&sol.y, s, rho.is_some());
     let mut order = Vec::with_capacity(a);
     let primal = primal_value(rows, a, t, &y, rho, &mut order);
@@ -776,7 +906,7 @@ mod tests {
             let keep = vec![keep; t];
             let reference = solve_lp(&rows, a, t, s, rho, &keep).unwrap();
             let pr = Pruned::new(&rows, a, t, rho, &keep);
-            let ours = solve(&pr, a, s).expect("interior point converged");
+            let ours = solve(&pr, a, s, 1e-9).expect("interior point converged");
             let value = |y: &[f64]| (0..t).map(|j| pr.phi(j, y).0).sum::<f64>();
             let all_slack = pr.slack.iter().all(|c| c.is_finite());
             let f_ref = value(&repair(&reference.y, s, all_slack));

@@ -148,19 +148,20 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
             let mut iterations = 0;
             let mut max_active = active.len();
             let mut last_status = None;
-            let (mut inner, mut fallbacks) = (0usize, 0usize);
+            let mut count = RoundCounts::default();
             let mut warm_cuts: Vec<Vec<f64>> = Vec::new();
             let mut order: Vec<usize> = Vec::new();
             let mut keep = vec![cfg.keep_per_observation.max(s + 1); t];
+            let mut use_ipm = cfg.restricted_solver == RestrictedSolver::InteriorPoint;
+            let mut last_gap = f64::INFINITY;
             for _ in 0..cfg.max_iterations {
                 iterations += 1;
                 let a = active.len();
                 let mut warm = vec![0.0; a];
                 warm[..best_y.len()].copy_from_slice(&best_y);
+                let r_tol = restricted_tol(tol, last_gap);
                 let fast = match cfg.restricted_solver {
-                    RestrictedSolver::InteriorPoint => {
-                        ipm::solve_restricted(&rows, a, t, s, rho, &keep)
-                    }
+                    _ if use_ipm => ipm::solve_restricted(&rows, a, t, s, rho, &keep, r_tol),
                     RestrictedSolver::CuttingPlane => bundle::solve_restricted(
                         &rows,
                         a,
@@ -171,23 +172,41 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                         &warm,
                         &mut warm_cuts,
                         cfg.max_cuts,
+                        r_tol,
                     )?,
                     _ => None,
                 };
                 let sol = match fast {
                     Some(sol) => {
-                        inner += sol.iterations;
+                        if use_ipm {
+                            count.ipm_rounds += 1;
+                            count.ipm_iterations += sol.iterations;
+                        } else {
+                            count.cuts += sol.iterations;
+                        }
                         sol
                     }
                     None => {
-                        fallbacks += 1;
-                        // Cutting planes stalled: the interior point, then Clarabel.
-                        let ip = (cfg.restricted_solver == RestrictedSolver::CuttingPlane)
-                            .then(|| ipm::solve_restricted(&rows, a, t, s, rho, &keep))
+                        // Cutting planes stalled: the interior point, for this round and the
+                        // rest (the instance is a hard one); then Clarabel.
+                        let ip = (!use_ipm
+                            && cfg.restricted_solver == RestrictedSolver::CuttingPlane)
+                            .then(|| {
+                                use_ipm = true;
+                                count.stalls += 1;
+                                ipm::solve_restricted(&rows, a, t, s, rho, &keep, r_tol)
+                            })
                             .flatten();
                         match ip {
-                            Some(sol) => sol,
-                            None => lp::solve_lp(&rows, a, t, s, rho, &keep)?,
+                            Some(sol) => {
+                                count.ipm_rounds += 1;
+                                count.ipm_iterations += sol.iterations;
+                                sol
+                            }
+                            None => {
+                                count.clarabel_rounds += 1;
+                                lp::solve_lp(&rows, a, t, s, rho, &keep)?
+                            }
                         }
                     }
                 };
@@ -212,7 +231,8 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                 passes += 1;
                 best_bound = best_bound.max(bound);
                 let ub = best_primal.min(st.cost);
-                if rel(ub - best_bound, ub) <= tol {
+                last_gap = rel(ub - best_bound, ub);
+                if last_gap <= tol {
                     break;
                 }
                 // Price: candidates whose dual constraint sum_t (v_t - L_kt)_+ <= lam is violated,
@@ -233,6 +253,11 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                     {
                         continue;
                     }
+                    if r_tol > restricted_tol(tol, 0.0) {
+                        // The restricted LP was solved loosely: solve it tightly before giving up.
+                        last_gap = 0.0;
+                        continue;
+                    }
                     break;
                 }
                 order.sort_by(|&p, &q| g[q].total_cmp(&g[p]).then(p.cmp(&q)));
@@ -249,17 +274,21 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
             let mut y_full = vec![0.0; active.len()];
             y_full[..best_y.len()].copy_from_slice(&best_y);
             let last = last_status.expect("at least one iteration");
-            let name = match cfg.restricted_solver {
-                RestrictedSolver::InteriorPoint => format!(
-                    "dedicated (column generation, interior-point restricted LP: {inner} \
-                     iterations, {fallbacks} Clarabel fallbacks, last {last:?})"
-                ),
-                RestrictedSolver::CuttingPlane => format!(
-                    "dedicated (column generation, cutting-plane restricted LP: {inner} cuts, \
-                     {fallbacks} Clarabel fallbacks, last {last:?})"
-                ),
-                _ => format!("dedicated (column generation, clarabel restricted LP: {last:?})"),
+            let kind = match cfg.restricted_solver {
+                RestrictedSolver::InteriorPoint => "interior-point",
+                RestrictedSolver::CuttingPlane => "cutting-plane",
+                _ => "clarabel",
             };
+            let name = format!(
+                "dedicated (column generation, {kind} restricted LP: {} cuts, {} cutting-plane \
+                 stalls, {} interior-point rounds of {} iterations in all, {} Clarabel rounds, \
+                 last {last:?})",
+                count.cuts,
+                count.stalls,
+                count.ipm_rounds,
+                count.ipm_iterations,
+                count.clarabel_rounds
+            );
             (
                 (best_primal, best_bound),
                 y_full,
@@ -314,6 +343,27 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
         tol,
         start,
     ))
+}
+
+/// What the restricted LPs of column generation took, for the solver description.
+#[derive(Default)]
+struct RoundCounts {
+    /// Cuts of the cutting-plane rounds that converged.
+    cuts: usize,
+    /// Cutting-plane rounds that stalled (after which the interior point takes over).
+    stalls: usize,
+    ipm_rounds: usize,
+    ipm_iterations: usize,
+    /// Rounds solved by Clarabel (the interior point failed, or `RestrictedSolver::Clarabel`).
+    clarabel_rounds: usize,
+}
+
+/// Relative accuracy asked of the restricted LP: loose while the gap of column generation is
+/// wide (its duals only have to price candidates), a hundredth of the requested gap at the end
+/// (so that the last restricted optimum certifies it), never below what double precision gives.
+fn restricted_tol(tol: f64, gap: f64) -> f64 {
+    let tight = (1e-2 * tol).max(1e-10);
+    tight.max((1e-2 * gap).min(1e-4))
 }
 
 /// Observations whose kept candidates (their `keep[j]` cheapest active ones below `rho`) hold

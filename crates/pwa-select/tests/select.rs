@@ -129,19 +129,24 @@ proptest! {
     #[test]
     fn dedicated_matches_clarabel(seed in 0u64..1_000_000, family in 0u8..3, n in 2usize..9,
                                   t in 3usize..25, s in 1usize..4, with_rho in any::<bool>(),
-                                  restricted in 0u8..3, keep in 1usize..4) {
+                                  restricted in 0u8..4, keep in 1usize..4) {
         let loss = instance(seed, family, n, t);
         let rho = with_rho.then_some(3.0);
         let tol = 1e-6;
         let ex = select(loss.view(), &cfg(s, rho, SolverChoice::Exact)).unwrap();
         let mut dc = cfg(s, rho, SolverChoice::Dedicated);
-        // Every restricted-LP solver, and small initial `keep` so that observations' candidate
-        // lists must grow.
+        // Every restricted-LP solver (the fourth: cutting planes cut off after two cuts, so that
+        // the fallback to the interior point, and its use for the remaining rounds, is taken),
+        // and small initial `keep` so that observations' candidate lists must grow.
         dc.restricted_solver = [
             RestrictedSolver::CuttingPlane,
             RestrictedSolver::InteriorPoint,
             RestrictedSolver::Clarabel,
+            RestrictedSolver::CuttingPlane,
         ][restricted as usize];
+        if restricted == 3 {
+            dc.max_cuts = 2;
+        }
         dc.keep_per_observation = keep;
         let de = select(loss.view(), &dc).unwrap();
         check(loss.view(), &ex, s, rho, tol);
