@@ -116,6 +116,16 @@ impl Lp {
         self.slack.len()
     }
 
+    /// Offsets of the blocks of `OBS_CHUNK` observations: in observations and in pairs.
+    fn blocks(&self) -> (Vec<usize>, Vec<usize>) {
+        let t = self.t();
+        let obs: Vec<usize> = (0..=t.div_ceil(OBS_CHUNK))
+            .map(|c| (c * OBS_CHUNK).min(t))
+            .collect();
+        let pairs = obs.iter().map(|&j| self.start[j]).collect();
+        (obs, pairs)
+    }
+
     fn nz(&self) -> usize {
         self.cand.len()
     }
@@ -299,6 +309,8 @@ struct Reduced {
     r1z: Vec<f64>,
     beta: Vec<f64>,
     parts: Vec<f64>,
+    /// Scratch: the per-block parts of the right-hand side in `dy`.
+    rhs_parts: Vec<f64>,
 }
 
 impl Reduced {
@@ -311,6 +323,7 @@ impl Reduced {
             r1z: vec![0.0; nz],
             beta: vec![0.0; t],
             parts: Vec::new(),
+            rhs_parts: Vec::new(),
         }
     }
 }
@@ -456,62 +469,112 @@ fn chol_solve(l: &[f64], n: usize, b: &mut [f64]) {
 /// Newton direction for the given complementarity targets.
 fn direction(lp: &Lp, x: &Point, r: &Residuals, f: &mut Reduced, c: &Compl, dx: &mut Point) {
     let a = lp.a;
+    let (obs_offs, pair_offs) = lp.blocks();
+    let nb = obs_offs.len() - 1;
     let rho_b = (x.lb * r.gb + c.b) / x.wb;
-    let rhs_y = &mut dx.y;
+    // Pass 1, per block of observations: r1 of every pair, beta of every observation, and the
+    // block's part of the right-hand side in dy (summed over blocks in order below).
+    f.rhs_parts.clear();
+    f.rhs_parts.resize(nb * a.max(1), 0.0);
+    {
+        let (pair, obs) = (&f.pair, &f.obs);
+        let r1z = split_at_offsets(&mut f.r1z, &pair_offs);
+        let beta = split_at_offsets(&mut f.beta, &obs_offs);
+        let u1 = split_at_offsets(&mut dx.u, &obs_offs);
+        let parts: Vec<&mut [f64]> = f.rhs_parts.chunks_mut(a.max(1)).collect();
+        r1z.into_par_iter()
+            .zip(beta)
+            .zip(u1)
+            .zip(parts)
+            .enumerate()
+            .for_each(|(b, (((r1z, beta), u1), rhs))| {
+                let (j0, base) = (obs_offs[b], pair_offs[b]);
+                for (jl, (bj, uj)) in beta.iter_mut().zip(u1.iter_mut()).enumerate() {
+                    let j = j0 + jl;
+                    let (lo, hi) = (lp.start[j], lp.start[j + 1]);
+                    let mut e_dinv_r1 = 0.0;
+                    for i in lo..hi {
+                        let ps = &pair[i];
+                        let rho = (x.lam[i] * r.g[i] + c.w[i]) * ps.inv_w;
+                        let r1 = -r.dz[i] - rho + c.z[i] * ps.inv_z;
+                        r1z[i - base] = r1;
+                        // rho enters r1_y; - (C' D^-1 r1)_k = + g r1 / d.
+                        rhs[lp.cand[i]] += rho + ps.gd * r1;
+                        e_dinv_r1 += r1 * ps.inv_d;
+                    }
+                    let r1u = if lp.slack[j].is_some() {
+                        -r.du[j] + c.u[j] / x.u[j]
+                    } else {
+                        0.0
+                    };
+                    e_dinv_r1 += r1u * obs[j].inv_du;
+                    let bv = (-r.p[j] - e_dinv_r1) * obs[j].inv_alpha;
+                    *bj = bv;
+                    *uj = r1u; // the slack's r1, until dv is known
+                    for i in lo..hi {
+                        // - q_t beta_t with q = -g / d.
+                        rhs[lp.cand[i]] += pair[i].gd * bv;
+                    }
+                }
+            });
+    }
     for k in 0..a {
-        rhs_y[k] = -r.dy[k] - rho_b + c.y[k] / x.y[k];
+        dx.y[k] = -r.dy[k] - rho_b + c.y[k] / x.y[k];
     }
-    for j in 0..lp.t() {
-        let (lo, hi) = (lp.start[j], lp.start[j + 1]);
-        let mut e_dinv_r1 = 0.0;
-        for i in lo..hi {
-            let rho = (x.lam[i] * r.g[i] + c.w[i]) * f.pair[i].inv_w;
-            let r1 = -r.dz[i] - rho + c.z[i] * f.pair[i].inv_z;
-            f.r1z[i] = r1;
-            // rho enters r1_y; - (C' D^-1 r1)_k = + g r1 / d.
-            rhs_y[lp.cand[i]] += rho + f.pair[i].gd * r1;
-            e_dinv_r1 += r1 * f.pair[i].inv_d;
-        }
-        let r1u = if lp.slack[j].is_some() {
-            -r.du[j] + c.u[j] / x.u[j]
-        } else {
-            0.0
-        };
-        e_dinv_r1 += r1u * f.obs[j].inv_du;
-        let b = (-r.p[j] - e_dinv_r1) * f.obs[j].inv_alpha;
-        f.beta[j] = b;
-        dx.u[j] = r1u; // the slack's r1, until dv is known
-        for i in lo..hi {
-            // - q_t beta_t with q = -g / d.
-            rhs_y[lp.cand[i]] += f.pair[i].gd * b;
-        }
+    for part in f.rhs_parts.chunks_exact(a.max(1)) {
+        dx.y.iter_mut().zip(part).for_each(|(d, p)| *d += p);
     }
-    chol_solve(&f.chol, a, rhs_y);
-    for j in 0..lp.t() {
-        let (lo, hi) = (lp.start[j], lp.start[j + 1]);
-        let mut qdy = 0.0;
-        for i in lo..hi {
-            qdy -= f.pair[i].gd * dx.y[lp.cand[i]];
-        }
-        let dv = f.beta[j] + qdy * f.obs[j].inv_alpha;
-        dx.v[j] = dv;
-        for i in lo..hi {
-            let dyk = dx.y[lp.cand[i]];
-            let dz = (f.r1z[i] + f.pair[i].g * dyk + dv) * f.pair[i].inv_d;
-            dx.z[i] = dz;
-            let dw = -r.g[i] - dz + dyk;
-            dx.w[i] = dw;
-            dx.lam[i] = (c.w[i] - x.lam[i] * dw) * f.pair[i].inv_w;
-            dx.sz[i] = (c.z[i] - x.sz[i] * dz) * f.pair[i].inv_z;
-        }
-        if lp.slack[j].is_some() {
-            let du = (dx.u[j] + dv) * f.obs[j].inv_du;
-            dx.u[j] = du;
-            dx.su[j] = (c.u[j] - x.su[j] * du) / x.u[j];
-        } else {
-            dx.u[j] = 0.0;
-            dx.su[j] = 0.0;
-        }
+    chol_solve(&f.chol, a, &mut dx.y);
+    // Pass 2, per block: dv, then every pair's and slack's direction.
+    {
+        let (pair, obs, r1z_all, beta_all, dy) = (&f.pair, &f.obs, &f.r1z, &f.beta, &dx.y);
+        let v = split_at_offsets(&mut dx.v, &obs_offs);
+        let u = split_at_offsets(&mut dx.u, &obs_offs);
+        let su = split_at_offsets(&mut dx.su, &obs_offs);
+        let z = split_at_offsets(&mut dx.z, &pair_offs);
+        let w = split_at_offsets(&mut dx.w, &pair_offs);
+        let lam = split_at_offsets(&mut dx.lam, &pair_offs);
+        let sz = split_at_offsets(&mut dx.sz, &pair_offs);
+        v.into_par_iter()
+            .zip(u)
+            .zip(su)
+            .zip(z)
+            .zip(w)
+            .zip(lam)
+            .zip(sz)
+            .enumerate()
+            .for_each(|(b, ((((((v, u), su), z), w), lam), sz))| {
+                let (j0, base) = (obs_offs[b], pair_offs[b]);
+                for jl in 0..v.len() {
+                    let j = j0 + jl;
+                    let (lo, hi) = (lp.start[j], lp.start[j + 1]);
+                    let mut qdy = 0.0;
+                    for i in lo..hi {
+                        qdy -= pair[i].gd * dy[lp.cand[i]];
+                    }
+                    let dv = beta_all[j] + qdy * obs[j].inv_alpha;
+                    v[jl] = dv;
+                    for i in lo..hi {
+                        let ps = &pair[i];
+                        let dyk = dy[lp.cand[i]];
+                        let dz = (r1z_all[i] + ps.g * dyk + dv) * ps.inv_d;
+                        let il = i - base;
+                        z[il] = dz;
+                        let dw = -r.g[i] - dz + dyk;
+                        w[il] = dw;
+                        lam[il] = (c.w[i] - x.lam[i] * dw) * ps.inv_w;
+                        sz[il] = (c.z[i] - x.sz[i] * dz) * ps.inv_z;
+                    }
+                    if lp.slack[j].is_some() {
+                        let du = (u[jl] + dv) * obs[j].inv_du;
+                        u[jl] = du;
+                        su[jl] = (c.u[j] - x.su[j] * du) / x.u[j];
+                    } else {
+                        u[jl] = 0.0;
+                        su[jl] = 0.0;
+                    }
+                }
+            });
     }
     let sum_dy: f64 = dx.y.iter().sum();
     dx.wb = -r.gb - sum_dy;
@@ -521,18 +584,49 @@ fn direction(lp: &Lp, x: &Point, r: &Residuals, f: &mut Reduced, c: &Compl, dx: 
     }
 }
 
+/// `(a[i], b[i]) = f(i)` for every pair `i`, in parallel.
+fn par_pairs(a: &mut [f64], b: &mut [f64], f: impl Fn(usize) -> (f64, f64) + Sync) {
+    a.par_iter_mut()
+        .zip(b.par_iter_mut())
+        .enumerate()
+        .with_min_len(4096)
+        .for_each(|(i, (ai, bi))| (*ai, *bi) = f(i));
+}
+
+/// Splits `v` at the increasing offsets `offs` (the first 0, the last `v.len()`).
+fn split_at_offsets<'a, T>(mut v: &'a mut [T], offs: &[usize]) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(offs.len().saturating_sub(1));
+    for w in offs.windows(2) {
+        let (head, tail) = std::mem::take(&mut v).split_at_mut(w[1] - w[0]);
+        out.push(head);
+        v = tail;
+    }
+    out
+}
+
 /// Largest step in `(0, 1]` keeping `x + step dx > 0` for all pairs.
 fn max_step(x: &[f64], dx: &[f64], mask: Option<&[Option<f64>]>) -> f64 {
-    let mut step = 1.0f64;
-    for (i, (&xi, &di)) in x.iter().zip(dx).enumerate() {
-        if mask.is_some_and(|m| m[i].is_none()) {
-            continue;
+    // The smallest ratio `-x_i / dx_i` over decreasing entries, in fixed blocks (a minimum does
+    // not depend on the order it is taken in).
+    const BLOCK: usize = 16_384;
+    let block = |b: usize| {
+        let mut step = 1.0f64;
+        let hi = ((b + 1) * BLOCK).min(x.len());
+        for i in b * BLOCK..hi {
+            if mask.is_some_and(|m| m[i].is_none()) {
+                continue;
+            }
+            if x[i] + step * dx[i] < 0.0 {
+                step = -x[i] / dx[i];
+            }
         }
-        if xi + step * di < 0.0 {
-            step = -xi / di;
-        }
+        step
+    };
+    let nb = x.len().div_ceil(BLOCK);
+    if nb <= 1 {
+        return block(0);
     }
-    step
+    (0..nb).into_par_iter().map(block).reduce(|| 1.0, f64::min)
 }
 
 fn steps(lp: &Lp, x: &Point, dx: &Point) -> (f64, f64) {
@@ -557,15 +651,24 @@ fn complementarity(lp: &Lp, x: &Point, dx: Option<(&Point, f64, f64)>) -> (f64, 
         None => a * b,
     };
     let d = dx.map(|(d, _, _)| d);
-    let mut sum = 0.0;
-    let mut n = 0;
-    for i in 0..lp.nz() {
-        let (dz, dsz, dw, dl) = d.map_or((0.0, 0.0, 0.0, 0.0), |d| {
-            (d.z[i], d.sz[i], d.w[i], d.lam[i])
-        });
-        sum += pair(x.z[i], dz, x.sz[i], dsz) + pair(x.w[i], dw, x.lam[i], dl);
-        n += 2;
-    }
+    // The pairs in fixed blocks, summed in block order (deterministic for any thread count).
+    const BLOCK: usize = 16_384;
+    let nz = lp.nz();
+    let parts: Vec<f64> = (0..nz.div_ceil(BLOCK))
+        .into_par_iter()
+        .map(|b| {
+            let mut sum = 0.0;
+            for i in b * BLOCK..((b + 1) * BLOCK).min(nz) {
+                let (dz, dsz, dw, dl) = d.map_or((0.0, 0.0, 0.0, 0.0), |d| {
+                    (d.z[i], d.sz[i], d.w[i], d.lam[i])
+                });
+                sum += pair(x.z[i], dz, x.sz[i], dsz) + pair(x.w[i], dw, x.lam[i], dl);
+            }
+            sum
+        })
+        .collect();
+    let mut sum: f64 = parts.iter().sum();
+    let mut n = 2 * nz;
     for j in 0..lp.t() {
         if lp.slack[j].is_some() {
             let (du, dsu) = d.map_or((0.0, 0.0), |d| (d.u[j], d.su[j]));
@@ -704,10 +807,9 @@ pub(crate) fn solve(pr: &Pruned, a: usize, s: usize, tol: f64) -> Option<IpmSolu
             break;
         }
         // Predictor (affine scaling): drive every product to zero.
-        for i in 0..nz {
-            c.z[i] = -x.z[i] * x.sz[i];
-            c.w[i] = -x.w[i] * x.lam[i];
-        }
+        par_pairs(&mut c.z, &mut c.w, |i| {
+            (-x.z[i] * x.sz[i], -x.w[i] * x.lam[i])
+        });
         for j in 0..t {
             c.u[j] = if lp.slack[j].is_some() {
                 -x.u[j] * x.su[j]
@@ -725,10 +827,12 @@ pub(crate) fn solve(pr: &Pruned, a: usize, s: usize, tol: f64) -> Option<IpmSolu
         let sigma = (comp_aff / comp).clamp(0.0, 1.0).powi(3);
         let target = sigma * mu;
         // Corrector: centring plus Mehrotra's second-order term.
-        for i in 0..nz {
-            c.z[i] = target - x.z[i] * x.sz[i] - dx.z[i] * dx.sz[i];
-            c.w[i] = target - x.w[i] * x.lam[i] - dx.w[i] * dx.lam[i];
-        }
+        par_pairs(&mut c.z, &mut c.w, |i| {
+            (
+                target - x.z[i] * x.sz[i] - dx.z[i] * dx.sz[i],
+                target - x.w[i] * x.lam[i] - dx.w[i] * dx.lam[i],
+            )
+        });
         for j in 0..t {
             c.u[j] = if lp.slack[j].is_some() {
                 target - x.u[j] * x.su[j] - dx.u[j] * dx.su[j]
@@ -757,10 +861,12 @@ pub(crate) fn solve(pr: &Pruned, a: usize, s: usize, tol: f64) -> Option<IpmSolu
                     0.0
                 }
             };
-            for i in 0..nz {
-                c2.z[i] = c.z[i] + corr(x.z[i], dx.z[i], x.sz[i], dx.sz[i]);
-                c2.w[i] = c.w[i] + corr(x.w[i], dx.w[i], x.lam[i], dx.lam[i]);
-            }
+            par_pairs(&mut c2.z, &mut c2.w, |i| {
+                (
+                    c.z[i] + corr(x.z[i], dx.z[i], x.sz[i], dx.sz[i]),
+                    c.w[i] + corr(x.w[i], dx.w[i], x.lam[i], dx.lam[i]),
+                )
+            });
             for j in 0..t {
                 c2.u[j] = if lp.slack[j].is_some() {
                     c.u[j] + corr(x.u[j], dx.u[j], x.su[j], dx.su[j])
@@ -930,5 +1036,28 @@ mod tests {
             prop_assert!(f_ours - dual <= 1e-8 * scale, "gap: primal {f_ours} dual {dual}");
             prop_assert!((f_ours - f_ref).abs() <= 1e-6 * scale, "ours {f_ours} clarabel {f_ref}");
         }
+    }
+
+    /// The blocked parallel passes (Schur complement, direction, step lengths, sums) give the
+    /// same iterates bit for bit in pools of one and two threads, on an LP of several blocks.
+    #[test]
+    fn interior_point_is_deterministic_across_thread_counts() {
+        let (a, t, s) = (7, 3 * OBS_CHUNK + 17, 2);
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let rows: Vec<f64> = (0..a * t)
+            .map(|_| [0.0, 1.0, 4.0][rng.random_range(0..3)] + 0.1 * rng.random::<f64>())
+            .collect();
+        let pr = Pruned::new(&rows, a, t, Some(3.0), &vec![4; t]);
+        let run = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| solve(&pr, a, s, 1e-9).expect("interior point converged"))
+        };
+        let (one, two) = (run(1), run(2));
+        assert_eq!(one.iterations, two.iterations);
+        assert!(one.y.iter().zip(&two.y).all(|(p, q)| p.to_bits() == q.to_bits()));
+        assert!(one.v.iter().zip(&two.v).all(|(p, q)| p.to_bits() == q.to_bits()));
     }
 }
