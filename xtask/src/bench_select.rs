@@ -54,7 +54,8 @@ pub struct Args {
     /// or `clarabel`.
     #[arg(long, default_value = "cutting-plane")]
     restricted: String,
-    /// Cuts per restricted LP before the Clarabel fallback (`SelectConfig::max_cuts`).
+    /// Cuts per restricted LP before the interior-point fallback, per 2000 observations
+    /// (`SelectConfig::max_cuts`).
     #[arg(long, default_value_t = SelectConfig::default().max_cuts)]
     max_cuts: usize,
     /// Threads (0 = rayon's default, all cores).

@@ -1057,7 +1057,8 @@ mod tests {
         };
         let (one, two) = (run(1), run(2));
         assert_eq!(one.iterations, two.iterations);
-        assert!(one.y.iter().zip(&two.y).all(|(p, q)| p.to_bits() == q.to_bits()));
-        assert!(one.v.iter().zip(&two.v).all(|(p, q)| p.to_bits() == q.to_bits()));
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&one.y), bits(&two.y));
+        assert_eq!(bits(&one.v), bits(&two.v));
     }
 }

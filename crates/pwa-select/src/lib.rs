@@ -100,8 +100,9 @@ pub struct SelectConfig {
     pub keep_per_observation: usize,
     /// Restricted-LP solver of the dedicated solver (default [`RestrictedSolver::CuttingPlane`]).
     pub restricted_solver: RestrictedSolver,
-    /// Maximum cuts per restricted LP before falling back to the interior-point method and
-    /// Clarabel (default 200; >= 1).
+    /// Maximum cuts per restricted LP before falling back to the interior-point method (and
+    /// Clarabel), for up to 2000 observations; with `T` observations the limit is this times
+    /// `T / 2000` (rounded down, at least once). Default 200; >= 1.
     pub max_cuts: usize,
 }
 

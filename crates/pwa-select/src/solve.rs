@@ -18,6 +18,13 @@ const AUTO_EXACT_MAX_ENTRIES: usize = 5000;
 /// the rounds on fractional LPs, lazy growth keeps the warm start on integral ones).
 const GROW_EAGER_FRACTION: usize = 10;
 
+/// `SelectConfig::max_cuts` holds up to this many observations and grows in proportion beyond:
+/// the interior-point round that a stall hands over to costs in proportion to `T`, a cut mostly
+/// one small master LP. Measured on `bench-select` (outliers, no `rho`; see
+/// `docs/selection.md`): at `T = 8000` a round needs up to ~300 cuts, and the limit 200 cost
+/// 29 s against 5-6 s; at `T = 500` a longer limit only delays an unavoidable stall.
+const CUT_LIMIT_OBSERVATIONS: usize = 2000;
+
 /// Solves the selection program for a dense `N x T` loss matrix (any memory layout).
 ///
 /// Errors: invalid settings, an empty matrix, a non-finite loss (naming its row and column), or a
@@ -153,6 +160,9 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
             let mut order: Vec<usize> = Vec::new();
             let mut keep = vec![cfg.keep_per_observation.max(s + 1); t];
             let mut use_ipm = cfg.restricted_solver == RestrictedSolver::InteriorPoint;
+            let cut_limit = cfg
+                .max_cuts
+                .saturating_mul((t / CUT_LIMIT_OBSERVATIONS).max(1));
             let mut last_gap = f64::INFINITY;
             for _ in 0..cfg.max_iterations {
                 iterations += 1;
@@ -171,7 +181,7 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                         &keep,
                         &warm,
                         &mut warm_cuts,
-                        cfg.max_cuts,
+                        cut_limit,
                         r_tol,
                     )?,
                     _ => None,
