@@ -10,13 +10,11 @@
 //! into a restricted dual `v` whose value is the master value.
 
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{
-    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
-};
+use clarabel::solver::{DefaultSettingsBuilder, SolverStatus, SupportedConeT};
 use rayon::prelude::*;
 
 use crate::SelectError;
-use crate::lp::{LpSolution, primal_value, repair};
+use crate::lp::{LpSolution, primal_value, repair, run_clarabel};
 use crate::pruned::Pruned;
 
 /// Observations per parallel task (fixed: results do not depend on the number of threads).
@@ -123,22 +121,7 @@ fn master(
         .tol_feas(1e-12)
         .build()
         .map_err(|e| SelectError::Solver(format!("master settings: {e}")))?;
-    let mut solver = DefaultSolver::new(&pmat, &q, &amat, &b, &cones, settings)
-        .map_err(|e| SelectError::Solver(format!("master setup: {e}")))?;
-    solver.solve();
-    let sol = &solver.solution;
-    if !matches!(
-        sol.status,
-        SolverStatus::Solved
-            | SolverStatus::AlmostSolved
-            | SolverStatus::MaxIterations
-            | SolverStatus::InsufficientProgress
-    ) {
-        return Err(SelectError::Solver(format!(
-            "master LP ended with status {:?}",
-            sol.status
-        )));
-    }
+    let sol = run_clarabel(&pmat, &q, &amat, &b, &cones, settings, "master LP")?;
     let mu: Vec<f64> = sol.z[..m].iter().map(|&z| z.max(0.0)).collect();
     Ok((sol.x[..a].to_vec(), sol.x[a], mu, sol.z[m].max(0.0)))
 }
@@ -266,8 +249,6 @@ mod tests {
     use super::*;
     use crate::lp::solve_lp;
     use proptest::prelude::*;
-    use rand::{Rng, SeedableRng};
-    use rand_chacha::ChaCha8Rng;
 
     /// Objective of the pruned restricted LP at `y` (the value both solvers minimise).
     fn pruned_value(
@@ -291,10 +272,7 @@ mod tests {
         fn restricted_value_equals_clarabel(seed in 0u64..1_000_000, family in 0u8..2,
                                             a in 2usize..9, t in 3usize..40, s in 1usize..4,
                                             keep in 1usize..6, with_rho in any::<bool>()) {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let rows: Vec<f64> = (0..a * t)
-                .map(|_| if family == 0 { rng.random::<f64>() * 3.0 } else { [0.0, 1.0, 4.0][rng.random_range(0..3)] })
-                .collect();
+            let rows = crate::pruned::random_rows(seed, family, a, t);
             let rho = with_rho.then_some(2.0);
             let s = s.min(a);
             let keep = vec![keep; t];

@@ -76,6 +76,10 @@ struct Lp {
     slack: Vec<Option<f64>>,
     /// The scale the costs were divided by.
     scale: f64,
+    /// Offsets of the blocks of `OBS_CHUNK` observations, in observations and in pairs: every
+    /// parallel pass works over these blocks.
+    obs_offs: Vec<usize>,
+    pair_offs: Vec<usize>,
 }
 
 impl Lp {
@@ -101,6 +105,10 @@ impl Lp {
             .max(1e-300);
         cost.iter_mut().for_each(|c| *c /= scale);
         slack.iter_mut().flatten().for_each(|c| *c /= scale);
+        let obs_offs: Vec<usize> = (0..=t.div_ceil(OBS_CHUNK))
+            .map(|c| (c * OBS_CHUNK).min(t))
+            .collect();
+        let pair_offs = obs_offs.iter().map(|&j| start[j]).collect();
         Self {
             a,
             s: s as f64,
@@ -109,21 +117,13 @@ impl Lp {
             cost,
             slack,
             scale,
+            obs_offs,
+            pair_offs,
         }
     }
 
     fn t(&self) -> usize {
         self.slack.len()
-    }
-
-    /// Offsets of the blocks of `OBS_CHUNK` observations: in observations and in pairs.
-    fn blocks(&self) -> (Vec<usize>, Vec<usize>) {
-        let t = self.t();
-        let obs: Vec<usize> = (0..=t.div_ceil(OBS_CHUNK))
-            .map(|c| (c * OBS_CHUNK).min(t))
-            .collect();
-        let pairs = obs.iter().map(|&j| self.start[j]).collect();
-        (obs, pairs)
     }
 
     fn nz(&self) -> usize {
@@ -259,6 +259,19 @@ fn residuals(lp: &Lp, x: &Point, r: &mut Residuals) {
     r.gb = x.y.iter().sum::<f64>() + x.wb - lp.s;
 }
 
+impl Residuals {
+    fn zeros(lp: &Lp) -> Self {
+        Self {
+            dz: vec![0.0; lp.nz()],
+            du: vec![0.0; lp.t()],
+            dy: vec![0.0; lp.a],
+            p: vec![0.0; lp.t()],
+            g: vec![0.0; lp.nz()],
+            gb: 0.0,
+        }
+    }
+}
+
 /// Right-hand sides of the complementarity rows (`x_i s_i` targets minus the current products).
 struct Compl {
     z: Vec<f64>,
@@ -333,36 +346,26 @@ impl Reduced {
 /// over fixed blocks of observations in parallel, then the blocks in order.
 fn factor(lp: &Lp, x: &Point, f: &mut Reduced) -> bool {
     let a = lp.a;
-    let t = lp.t();
     let gb = x.lb / x.wb;
-    let nchunks = t.div_ceil(OBS_CHUNK);
+    let nchunks = lp.obs_offs.len() - 1;
     f.parts.resize(nchunks * a * a, 0.0);
     // Each block of observations writes its own ranges of pairs and observations, and its own
     // part of S.
-    let pair_lo = |c: usize| lp.start[(c * OBS_CHUNK).min(t)];
-    let mut blocks = Vec::with_capacity(nchunks);
-    let (mut pair, mut obs, mut parts) = (
-        f.pair.as_mut_slice(),
-        f.obs.as_mut_slice(),
-        f.parts.as_mut_slice(),
-    );
-    for c in 0..nchunks {
-        let np = pair_lo(c + 1) - pair_lo(c);
-        let no = ((c + 1) * OBS_CHUNK).min(t) - c * OBS_CHUNK;
-        let (p0, p1) = std::mem::take(&mut pair).split_at_mut(np);
-        let (o0, o1) = std::mem::take(&mut obs).split_at_mut(no);
-        let (s0, s1) = std::mem::take(&mut parts).split_at_mut(a * a);
-        (pair, obs, parts) = (p1, o1, s1);
-        blocks.push((c, p0, o0, s0));
-    }
+    let blocks: Vec<_> = split_at_offsets(&mut f.pair, &lp.pair_offs)
+        .into_iter()
+        .zip(split_at_offsets(&mut f.obs, &lp.obs_offs))
+        .zip(f.parts.chunks_mut((a * a).max(1)))
+        .enumerate()
+        .map(|(c, ((p, o), sm))| (c, p, o, sm))
+        .collect();
     blocks.into_par_iter().for_each(|(c, pair, obs, sm)| {
         sm.iter_mut().for_each(|e| *e = 0.0);
         // `q_t` scattered into a dense vector: each pair's row of the outer product is then one
         // contiguous multiply-add over the lower triangle (vectorised, no branches).
         let mut qd = vec![0.0; a];
-        let base = pair_lo(c);
+        let base = lp.pair_offs[c];
         for (jl, o) in obs.iter_mut().enumerate() {
-            let j = c * OBS_CHUNK + jl;
+            let j = lp.obs_offs[c] + jl;
             let (lo, hi) = (lp.start[j], lp.start[j + 1]);
             let mut al = 0.0;
             for i in lo..hi {
@@ -469,7 +472,7 @@ fn chol_solve(l: &[f64], n: usize, b: &mut [f64]) {
 /// Newton direction for the given complementarity targets.
 fn direction(lp: &Lp, x: &Point, r: &Residuals, f: &mut Reduced, c: &Compl, dx: &mut Point) {
     let a = lp.a;
-    let (obs_offs, pair_offs) = lp.blocks();
+    let (obs_offs, pair_offs) = (&lp.obs_offs, &lp.pair_offs);
     let nb = obs_offs.len() - 1;
     let rho_b = (x.lb * r.gb + c.b) / x.wb;
     // Pass 1, per block of observations: r1 of every pair, beta of every observation, and the
@@ -478,9 +481,9 @@ fn direction(lp: &Lp, x: &Point, r: &Residuals, f: &mut Reduced, c: &Compl, dx: 
     f.rhs_parts.resize(nb * a.max(1), 0.0);
     {
         let (pair, obs) = (&f.pair, &f.obs);
-        let r1z = split_at_offsets(&mut f.r1z, &pair_offs);
-        let beta = split_at_offsets(&mut f.beta, &obs_offs);
-        let u1 = split_at_offsets(&mut dx.u, &obs_offs);
+        let r1z = split_at_offsets(&mut f.r1z, pair_offs);
+        let beta = split_at_offsets(&mut f.beta, obs_offs);
+        let u1 = split_at_offsets(&mut dx.u, obs_offs);
         let parts: Vec<&mut [f64]> = f.rhs_parts.chunks_mut(a.max(1)).collect();
         r1z.into_par_iter()
             .zip(beta)
@@ -528,13 +531,13 @@ fn direction(lp: &Lp, x: &Point, r: &Residuals, f: &mut Reduced, c: &Compl, dx: 
     // Pass 2, per block: dv, then every pair's and slack's direction.
     {
         let (pair, obs, r1z_all, beta_all, dy) = (&f.pair, &f.obs, &f.r1z, &f.beta, &dx.y);
-        let v = split_at_offsets(&mut dx.v, &obs_offs);
-        let u = split_at_offsets(&mut dx.u, &obs_offs);
-        let su = split_at_offsets(&mut dx.su, &obs_offs);
-        let z = split_at_offsets(&mut dx.z, &pair_offs);
-        let w = split_at_offsets(&mut dx.w, &pair_offs);
-        let lam = split_at_offsets(&mut dx.lam, &pair_offs);
-        let sz = split_at_offsets(&mut dx.sz, &pair_offs);
+        let v = split_at_offsets(&mut dx.v, obs_offs);
+        let u = split_at_offsets(&mut dx.u, obs_offs);
+        let su = split_at_offsets(&mut dx.su, obs_offs);
+        let z = split_at_offsets(&mut dx.z, pair_offs);
+        let w = split_at_offsets(&mut dx.w, pair_offs);
+        let lam = split_at_offsets(&mut dx.lam, pair_offs);
+        let sz = split_at_offsets(&mut dx.sz, pair_offs);
         v.into_par_iter()
             .zip(u)
             .zip(su)
@@ -754,17 +757,10 @@ fn axpy(x: &mut [f64], alpha: f64, d: &[f64]) {
 /// `v` at which it stops.
 pub(crate) fn solve(pr: &Pruned, a: usize, s: usize, tol: f64) -> Option<IpmSolution> {
     let lp = Lp::new(pr, a, s);
-    let (t, nz) = (lp.t(), lp.nz());
+    let t = lp.t();
     let mut x = Point::start(&lp);
     let mut dx = Point::zeros(&lp);
-    let mut r = Residuals {
-        dz: vec![0.0; nz],
-        du: vec![0.0; t],
-        dy: vec![0.0; a],
-        p: vec![0.0; t],
-        g: vec![0.0; nz],
-        gb: 0.0,
-    };
+    let mut r = Residuals::zeros(&lp);
     let mut c = Compl::zeros(&lp);
     let mut c2 = Compl::zeros(&lp);
     let mut dx2 = Point::zeros(&lp);
@@ -951,8 +947,7 @@ mod tests {
             jiggle(&mut x.lam); jiggle(&mut x.sy); jiggle(&mut x.u); jiggle(&mut x.su);
             jiggle(&mut x.v);
             let nz = lp.nz();
-            let mut r = Residuals { dz: vec![0.0; nz], du: vec![0.0; t], dy: vec![0.0; a],
-                                    p: vec![0.0; t], g: vec![0.0; nz], gb: 0.0 };
+            let mut r = Residuals::zeros(&lp);
             residuals(&lp, &x, &mut r);
             let mut f = Reduced::new(&lp);
             prop_assert!(factor(&lp, &x, &mut f));
@@ -968,8 +963,7 @@ mod tests {
             direction(&lp, &x, &r, &mut f, &c, &mut dx);
             let mut x1 = x.clone();
             take_step(&lp, &mut x1, &dx, 1.0, 1.0);
-            let mut r1 = Residuals { dz: vec![0.0; nz], du: vec![0.0; t], dy: vec![0.0; a],
-                                     p: vec![0.0; t], g: vec![0.0; nz], gb: 0.0 };
+            let mut r1 = Residuals::zeros(&lp);
             residuals(&lp, &x1, &mut r1);
             let tol = 1e-9;
             for v in [&r1.dz, &r1.du, &r1.dy, &r1.p, &r1.g] {
@@ -999,14 +993,7 @@ mod tests {
         fn restricted_value_equals_clarabel(seed in 0u64..1_000_000, family in 0u8..3,
                                             a in 1usize..9, t in 1usize..40, s in 1usize..4,
                                             keep in 1usize..6, with_rho in any::<bool>()) {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let rows: Vec<f64> = (0..a * t)
-                .map(|_| match family {
-                    0 => rng.random::<f64>() * 3.0,
-                    1 => [0.0, 1.0, 4.0][rng.random_range(0..3)],
-                    _ => 10f64.powf(rng.random_range(-4.0..4.0)),
-                })
-                .collect();
+            let rows = crate::pruned::random_rows(seed, family, a, t);
             let rho = with_rho.then_some(2.0);
             let s = s.min(a);
             let keep = vec![keep; t];

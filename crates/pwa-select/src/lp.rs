@@ -2,11 +2,42 @@
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
-    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolution, DefaultSolver, IPSolver,
+    SolverStatus, SupportedConeT,
 };
 
 use crate::SelectError;
 use crate::pruned::Pruned;
+
+/// Runs Clarabel on `min q'x s.t. A x + s = b, s in cones` (`P = 0`) and returns its solution;
+/// an error naming `what` unless it ended solved, almost solved, or at an iteration or progress
+/// limit (the callers' certificates do not trust its accuracy anyway).
+pub(crate) fn run_clarabel(
+    pmat: &CscMatrix<f64>,
+    q: &[f64],
+    amat: &CscMatrix<f64>,
+    b: &[f64],
+    cones: &[SupportedConeT<f64>],
+    settings: DefaultSettings<f64>,
+    what: &str,
+) -> Result<DefaultSolution<f64>, SelectError> {
+    let mut solver = DefaultSolver::new(pmat, q, amat, b, cones, settings)
+        .map_err(|e| SelectError::Solver(format!("{what} setup: {e}")))?;
+    solver.solve();
+    let status = solver.solution.status;
+    if !matches!(
+        status,
+        SolverStatus::Solved
+            | SolverStatus::AlmostSolved
+            | SolverStatus::MaxIterations
+            | SolverStatus::InsufficientProgress
+    ) {
+        return Err(SelectError::Solver(format!(
+            "{what} ended with status {status:?}"
+        )));
+    }
+    Ok(solver.solution)
+}
 
 /// Solution of the (restricted) LP.
 pub(crate) struct LpSolution {
@@ -110,25 +141,10 @@ pub(crate) fn solve_lp(
         .max_iter(500)
         .build()
         .map_err(|e| SelectError::Solver(format!("settings: {e}")))?;
-    let mut solver = DefaultSolver::new(&pmat, &q, &amat, &b, &cones, settings)
-        .map_err(|e| SelectError::Solver(format!("setup: {e}")))?;
-    solver.solve();
-    let sol = &solver.solution;
+    let sol = run_clarabel(&pmat, &q, &amat, &b, &cones, settings, "Clarabel")?;
     let status = sol.status;
-    if !matches!(
-        status,
-        SolverStatus::Solved
-            | SolverStatus::AlmostSolved
-            | SolverStatus::MaxIterations
-            | SolverStatus::InsufficientProgress
-    ) {
-        return Err(SelectError::Solver(format!(
-            "Clarabel ended with status {status:?}"
-        )));
-    }
     let v: Vec<f64> = sol.z[..t].iter().map(|&z| -z).collect();
     let y_raw = &sol.x[nz..nz + a];
-    let _ = nvar;
     let y = repair(y_raw, s, rho.is_some());
     let mut order = Vec::with_capacity(a);
     let primal = primal_value(rows, a, t, &y, rho, &mut order);

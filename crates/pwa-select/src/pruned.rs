@@ -143,3 +143,19 @@ impl Pruned {
         l.min(self.slack[j])
     }
 }
+
+/// Random `a x t` row-major losses for the restricted-LP tests of `bundle` and `ipm`: family 0
+/// continuous in `[0, 3)`, 1 drawn from `{0, 1, 4}` (ties, often a fractional optimum), 2 over
+/// eight decades.
+#[cfg(test)]
+pub(crate) fn random_rows(seed: u64, family: u8, a: usize, t: usize) -> Vec<f64> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..a * t)
+        .map(|_| match family {
+            0 => rng.random::<f64>() * 3.0,
+            1 => [0.0, 1.0, 4.0][rng.random_range(0..3)],
+            _ => 10f64.powf(rng.random_range(-4.0..4.0)),
+        })
+        .collect()
+}
