@@ -914,6 +914,7 @@ pub(crate) fn solve_restricted(
         fractional,
         status: clarabel::solver::SolverStatus::Solved,
         iterations: sol.iterations,
+        master_fallbacks: 0,
     })
 }
 
@@ -999,10 +1000,21 @@ mod tests {
             let keep = vec![keep; t];
             let reference = solve_lp(&rows, a, t, s, rho, &keep).unwrap();
             let pr = Pruned::new(&rows, a, t, rho, &keep);
-            let ours = solve(&pr, a, s, 1e-9).expect("interior point converged");
             let value = |y: &[f64]| (0..t).map(|j| pr.phi(j, y).0).sum::<f64>();
             let all_slack = pr.slack.iter().all(|c| c.is_finite());
-            let f_ref = value(&repair(&reference.y, s, all_slack));
+            let Some(ours) = solve(&pr, a, s, 1e-9) else {
+                // Allowed only where the gap asked for is below double precision at the scale of
+                // the costs (the method scales them by the largest): then the caller falls back.
+                let f_ref = value(&reference.y);
+                let max_cost = rows.iter().fold(0.0f64, |m, &c| m.max(c));
+                prop_assert!(1e-9 * f_ref.abs() < 1e-12 * max_cost,
+                    "interior point failed at value {f_ref}, largest cost {max_cost}");
+                return Ok(());
+            };
+            let f_ref = crate::lp::reference_points(&reference.y, s, all_slack)
+                .iter()
+                .map(|y| value(y))
+                .fold(f64::INFINITY, f64::min);
             let f_ours = value(&ours.y);
             // Dual value of v in the pruned dual: sum v - (s largest gains), v capped by slacks.
             let mut gk = vec![0.0; a];

@@ -35,6 +35,7 @@ mod bundle;
 mod integer;
 mod ipm;
 mod lp;
+mod master;
 mod pruned;
 mod solve;
 mod source;
@@ -102,7 +103,7 @@ pub struct SelectConfig {
     pub restricted_solver: RestrictedSolver,
     /// Maximum cuts per restricted LP before falling back to the interior-point method (and
     /// Clarabel), for up to 2000 observations; with `T` observations the limit is this times
-    /// `T / 2000` (rounded down, at least once). Default 200; >= 1.
+    /// `T / 2000` (rounded down, at least once). Default 1000; >= 1.
     pub max_cuts: usize,
 }
 
@@ -119,7 +120,7 @@ impl Default for SelectConfig {
             columns_per_iteration: 4,
             keep_per_observation: 8,
             restricted_solver: RestrictedSolver::CuttingPlane,
-            max_cuts: 200,
+            max_cuts: 1000,
         }
     }
 }

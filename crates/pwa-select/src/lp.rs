@@ -51,8 +51,10 @@ pub(crate) struct LpSolution {
     pub fractional: bool,
     /// Clarabel's status.
     pub status: SolverStatus,
-    /// Interior-point iterations.
+    /// Interior-point iterations (cuts for the cutting planes).
     pub iterations: usize,
+    /// Master LPs of the cutting planes that the dual simplex gave up on (Clarabel solved them).
+    pub master_fallbacks: usize,
 }
 
 /// Solves `min sum L z` over the candidates whose rows are `rows` (`a x T`, row-major), with
@@ -156,12 +158,51 @@ pub(crate) fn solve_lp(
         fractional,
         status,
         iterations: sol.iterations as usize,
+        master_fallbacks: 0,
     })
 }
 
 /// Makes `y` exactly feasible: `0 <= y <= 1`, `sum y <= s`, and (without outlier candidate)
-/// `sum y >= 1` so that every observation can be served.
+/// `sum y >= 1` so that every observation can be served. A shortfall of `sum y` is met by the
+/// largest entry alone (all others zeroed): for the interior points of Clarabel and of the
+/// interior-point method, whose small entries are mostly noise, that integral point is usually
+/// the better one. See [`repair_near`] for the points of the cutting planes.
 pub(crate) fn repair(y_raw: &[f64], s: usize, has_out: bool) -> Vec<f64> {
+    let mut y = clip(y_raw, s);
+    if !has_out && y.iter().sum::<f64>() < 1.0 {
+        let i = argmax(&y);
+        y.iter_mut().for_each(|x| *x = 0.0);
+        y[i] = 1.0;
+    }
+    y
+}
+
+/// Like [`repair`], but a shortfall of `sum y` below 1 is added to the largest entries with room,
+/// so that a point feasible up to rounding (a simplex vertex) moves by a rounding error only.
+pub(crate) fn repair_near(y_raw: &[f64], s: usize) -> Vec<f64> {
+    let mut y = clip(y_raw, s);
+    let mut by_size: Vec<usize> = (0..y.len()).collect();
+    by_size.sort_by(|&p, &q| y[q].total_cmp(&y[p]).then(p.cmp(&q)));
+    // A few rounds absorb the summation error of the first.
+    for _ in 0..3 {
+        let mut short = 1.0 - y.iter().sum::<f64>();
+        if short <= 0.0 {
+            return y;
+        }
+        for &k in &by_size {
+            let add = (1.0 - y[k]).min(short);
+            y[k] += add;
+            short -= add;
+            if short <= 0.0 {
+                break;
+            }
+        }
+    }
+    repair(&y, s, false)
+}
+
+/// Clips `y` to `[0, 1]` and scales it down to `sum y <= s`.
+fn clip(y_raw: &[f64], s: usize) -> Vec<f64> {
     let mut y: Vec<f64> = y_raw.iter().map(|&x| x.clamp(0.0, 1.0)).collect();
     let sum: f64 = y.iter().sum();
     if sum > s as f64 {
@@ -174,12 +215,21 @@ pub(crate) fn repair(y_raw: &[f64], s: usize, has_out: bool) -> Vec<f64> {
             y[i] = (y[i] - (sum2 - s as f64)).max(0.0);
         }
     }
-    if !has_out && y.iter().sum::<f64>() < 1.0 {
-        let i = argmax(&y);
-        y.iter_mut().for_each(|x| *x = 0.0);
-        y[i] = 1.0;
-    }
     y
+}
+
+/// Feasible points made from a Clarabel solution `y`, for tests that use it as the reference:
+/// `y` repaired, and `y` without its entries below 1e-6 repaired both ways. Clarabel leaves
+/// entries of order 1e-9 to 1e-7 on candidates the optimum does not use, which can cost 1e-5
+/// at costs of 1e4; the best of these points is a fair (and valid: feasible) reference value.
+#[cfg(test)]
+pub(crate) fn reference_points(y: &[f64], s: usize, has_out: bool) -> [Vec<f64>; 3] {
+    let cleaned: Vec<f64> = y.iter().map(|&x| if x < 1e-6 { 0.0 } else { x }).collect();
+    [
+        repair(y, s, has_out),
+        repair(&cleaned, s, has_out),
+        repair(&cleaned, s, false),
+    ]
 }
 
 fn argmax(y: &[f64]) -> usize {

@@ -183,6 +183,7 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                         &mut warm_cuts,
                         cut_limit,
                         r_tol,
+                        true,
                     )?,
                     _ => None,
                 };
@@ -193,6 +194,7 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                             count.ipm_iterations += sol.iterations;
                         } else {
                             count.cuts += sol.iterations;
+                            count.master_fallbacks += sol.master_fallbacks;
                         }
                         sol
                     }
@@ -232,10 +234,9 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                 // Grow them right away when they are many (an observation at a time would take
                 // a round each); otherwise only once no candidate prices out (growing changes
                 // the restricted LP, which costs the cutting planes their warm start).
-                let short = slack_users(&rows, a, t, rho, &sol.y, &mut keep, false);
-                let grew = short * GROW_EAGER_FRACTION >= t
-                    && slack_users(&rows, a, t, rho, &sol.y, &mut keep, true) > 0;
-                let sol_y = sol.y.clone();
+                let short = slack_users(&rows, a, t, rho, &sol.y, &keep);
+                let grew =
+                    short.len() * GROW_EAGER_FRACTION >= t && grow_keep(&mut keep, &short, a);
                 let mut v = sol.v;
                 let bound = source::dual_bound(&src, &mut v, rho, s, &mut g, &mut scratch);
                 passes += 1;
@@ -258,9 +259,7 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                 if order.is_empty() {
                     // No candidate prices out: the gap left comes from the pruned observations
                     // whose slack is in use, whose lists have just grown; or nothing is left.
-                    if grew
-                        || (short > 0 && slack_users(&rows, a, t, rho, &sol_y, &mut keep, true) > 0)
-                    {
+                    if grew || grow_keep(&mut keep, &short, a) {
                         continue;
                     }
                     if r_tol > restricted_tol(tol, 0.0) {
@@ -290,10 +289,11 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                 _ => "clarabel",
             };
             let name = format!(
-                "dedicated (column generation, {kind} restricted LP: {} cuts, {} cutting-plane \
-                 stalls, {} interior-point rounds of {} iterations in all, {} Clarabel rounds, \
+                "dedicated (column generation, {kind} restricted LP: {} cuts, {} master LPs \
+                 left to Clarabel, {} cutting-plane stalls, {} interior-point rounds of {} iterations in all, {} Clarabel rounds, \
                  last {last:?})",
                 count.cuts,
+                count.master_fallbacks,
                 count.stalls,
                 count.ipm_rounds,
                 count.ipm_iterations,
@@ -360,6 +360,8 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
 struct RoundCounts {
     /// Cuts of the cutting-plane rounds that converged.
     cuts: usize,
+    /// Master LPs of converged cutting-plane rounds that the dual simplex left to Clarabel.
+    master_fallbacks: usize,
     /// Cutting-plane rounds that stalled (after which the interior point takes over).
     stalls: usize,
     ipm_rounds: usize,
@@ -379,20 +381,18 @@ fn restricted_tol(tol: f64, gap: f64) -> f64 {
 /// Observations whose kept candidates (their `keep[j]` cheapest active ones below `rho`) hold
 /// less than a unit of `y`: the pruned LP buys the rest from their slack, so it may be looser
 /// than the restricted LP there. If no observation uses its slack, the pruned optimum is
-/// feasible for the restricted LP at the same cost, hence optimal for it. With `grow`, doubles
-/// their `keep[j]` (up to `a`). Returns their number.
+/// feasible for the restricted LP at the same cost, hence optimal for it.
 fn slack_users(
     rows: &[f64],
     a: usize,
     t: usize,
     rho: Option<f64>,
     y: &[f64],
-    keep: &mut [usize],
-    grow: bool,
-) -> usize {
-    let mut count = 0;
+    keep: &[usize],
+) -> Vec<usize> {
+    let mut short = Vec::new();
     let mut cand: Vec<(f64, usize)> = Vec::with_capacity(a);
-    for (j, kj) in keep.iter_mut().enumerate() {
+    for (j, kj) in keep.iter().enumerate() {
         cand.clear();
         cand.extend(
             (0..a)
@@ -405,13 +405,19 @@ fn slack_users(
         cand.select_nth_unstable_by(*kj - 1, |p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
         let held: f64 = cand[..*kj].iter().map(|&(_, k)| y[k]).sum();
         if held < 1.0 - 1e-9 {
-            count += 1;
-            if grow {
-                *kj = (2 * *kj).min(a);
-            }
+            short.push(j);
         }
     }
-    count
+    short
+}
+
+/// Doubles `keep[j]` (up to `a`) for the observations `short` ([`slack_users`]); whether there
+/// were any.
+fn grow_keep(keep: &mut [usize], short: &[usize], a: usize) -> bool {
+    for &j in short {
+        keep[j] = (2 * keep[j]).min(a);
+    }
+    !short.is_empty()
 }
 
 fn finish(

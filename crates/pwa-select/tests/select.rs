@@ -161,7 +161,8 @@ proptest! {
         }
     }
 
-    /// Relabelling candidates and permuting observations permute the answer and nothing else.
+    /// Relabelling candidates and permuting observations leave the LP value and bound unchanged,
+    /// and permute a proved-optimal integer answer and nothing else.
     #[test]
     fn equivariant_under_permutations(seed in 0u64..1_000_000, family in 0u8..2,
                                       n in 3usize..9, t in 4usize..25, s in 1usize..3) {
@@ -198,6 +199,20 @@ proptest! {
         for solver in [SolverChoice::Exact, SolverChoice::Dedicated] {
             let a = select(loss.view(), &cfg(s, None, solver)).unwrap();
             let b = select(perm.view(), &cfg(s, None, solver)).unwrap();
+            // The LP value and its bound are unique whatever the labels.
+            let scale = a.lp_objective.abs().max(1e-3);
+            prop_assert!((a.lp_objective - b.lp_objective).abs() <= 1e-6 * scale);
+            prop_assert!((a.lower_bound - b.lower_bound).abs() <= 1e-6 * scale);
+            // The integer answer is unique only when it is proved optimal: with a fractional LP
+            // optimum, rounding and local search start from whichever optimal LP point the
+            // solver returns (a simplex vertex depends on the labels), and may stop in
+            // different local optima.
+            if a.status != SelectStatus::Optimal || b.status != SelectStatus::Optimal {
+                for sel in [&a, &b] {
+                    prop_assert!(sel.integer_cost >= opt - 1e-9 * opt.abs().max(1.0));
+                }
+                continue;
+            }
             let mut mapped: Vec<usize> = b.selected.iter().map(|&k| pr[k]).collect();
             mapped.sort_unstable();
             prop_assert_eq!(&mapped, &a.selected);
@@ -208,7 +223,6 @@ proptest! {
             }
             let scale = a.integer_cost.abs().max(1e-3);
             prop_assert!((a.integer_cost - b.integer_cost).abs() <= 1e-9 * scale);
-            prop_assert!((a.lp_objective - b.lp_objective).abs() <= 1e-6 * scale);
         }
     }
 
