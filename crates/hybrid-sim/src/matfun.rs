@@ -441,6 +441,7 @@ pub fn sqrtm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, SimError> {
     let mut y = a.to_vec();
     let mut z = identity(n);
     let mut scaling = true;
+    let mut prev_diff = f64::INFINITY;
     for _ in 0..100 {
         let yi = inverse_rm(n, &y, "sqrtm")?;
         let zi = inverse_rm(n, &z, "sqrtm")?;
@@ -470,7 +471,11 @@ pub fn sqrtm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, SimError> {
         if diff <= 1e-3 * size {
             scaling = false;
         }
-        if diff <= 1e-15 * size {
+        // Converged: the step is at rounding level, or (for non-normal matrices, whose
+        // rounding errors the iteration amplifies) it is small and no longer shrinking.
+        let stagnates = !scaling && diff <= 1e-10 * size && diff >= 0.5 * prev_diff;
+        prev_diff = diff;
+        if diff <= 1e-15 * size || stagnates {
             // One more unscaled step polishes the result.
             let zi = inverse_rm(n, &z, "sqrtm")?;
             for i in 0..n * n {

@@ -161,12 +161,17 @@ proptest! {
         // S^-1 by expm trick is overkill: solve via logm-free Gauss-Jordan.
         let sinv = invert(&sm);
         let m = sm.dot(&d).dot(&sinv);
+        // Rounding errors of both functions grow with the conditioning of the eigenvectors
+        // (infinity-norm condition number of S): a nearly singular S makes M far from normal.
+        let norm_inf = |a: &Array2<f64>| a.rows().into_iter().map(|r| r.iter().map(|x| x.abs()).sum::<f64>()).fold(0.0, f64::max);
+        let kappa = norm_inf(&sm) * norm_inf(&sinv);
+        let tol = 1e-11f64.max(1e-13 * kappa) * (1.0 + max_abs(&m));
         let l = logm(m.view()).unwrap();
         let back = expm(l.view()).unwrap();
-        prop_assert!(max_abs_diff(&back, &m) < 1e-11 * (1.0 + max_abs(&m)), "{:?} vs {:?}", back, m);
+        prop_assert!(max_abs_diff(&back, &m) < tol, "{:?} vs {:?} (condition of S {kappa})", back, m);
         // sqrtm squared.
         let r = sqrtm(m.view()).unwrap();
-        prop_assert!(max_abs_diff(&r.dot(&r), &m) < 1e-11 * (1.0 + max_abs(&m)));
+        prop_assert!(max_abs_diff(&r.dot(&r), &m) < tol);
     }
 
     #[test]
