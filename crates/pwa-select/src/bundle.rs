@@ -27,7 +27,7 @@ const IN_OUT_WEIGHT: f64 = 0.5;
 
 /// Kept pairs below which an evaluation runs on the calling thread: it costs a few nanoseconds
 /// per pair, less than waking the pool (a loop of a single task runs inline).
-const PARALLEL_MIN_PAIRS: usize = 32_768;
+const PARALLEL_MIN_PAIRS: usize = 32768;
 
 impl Pruned {
     /// `f(y)` and a subgradient `g` (`g.len() == a`); `parts` is `chunks x (a + 1)` scratch.
@@ -186,7 +186,7 @@ pub(crate) fn solve_restricted(
     t: usize,
     s: usize,
     rho: Option<f64>,
-    keep: &[usize],
+    pr: &Pruned,
     y0: &[f64],
     warm: &mut Vec<Vec<f64>>,
     max_cuts: usize,
@@ -195,7 +195,6 @@ pub(crate) fn solve_restricted(
 ) -> Result<Option<LpSolution>, SelectError> {
     assert_eq!(rows.len(), a * t);
     assert_eq!(y0.len(), a);
-    let pr = Pruned::new(rows, a, t, rho, keep);
     let nchunks = t.div_ceil(OBS_CHUNK);
     let mut parts = vec![0.0; nchunks * (a + 1)];
     let mins: Vec<f64> = (0..t).map(|j| pr.min_cost(j)).collect();
@@ -459,9 +458,10 @@ mod tests {
             let rho = with_rho.then_some(2.0);
             let s = s.min(a);
             let keep = vec![keep; t];
-            let reference = solve_lp(&rows, a, t, s, rho, &keep).unwrap();
+            let pr = Pruned::new(&rows, a, t, rho, &keep);
+            let reference = solve_lp(&rows, a, t, s, rho, &pr).unwrap();
             let y0 = vec![0.0; a];
-            let ours = solve_restricted(&rows, a, t, s, rho, &keep, &y0, &mut Vec::new(), 10_000, 1e-10, dual_simplex).unwrap().expect("converged");
+            let ours = solve_restricted(&rows, a, t, s, rho, &pr, &y0, &mut Vec::new(), 10_000, 1e-10, dual_simplex).unwrap().expect("converged");
             let f_ref = crate::lp::reference_points(&reference.y, s, rho.is_some())
                 .iter()
                 .map(|y| pruned_value(&rows, a, t, rho, &keep, y))

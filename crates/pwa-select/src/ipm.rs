@@ -898,11 +898,10 @@ pub(crate) fn solve_restricted(
     t: usize,
     s: usize,
     rho: Option<f64>,
-    keep: &[usize],
+    pr: &Pruned,
     tol: f64,
 ) -> Option<LpSolution> {
-    let pr = Pruned::new(rows, a, t, rho, keep);
-    let sol = solve(&pr, a, s, tol)?;
+    let sol = solve(pr, a, s, tol)?;
     let y = repair(&sol.y, s, rho.is_some());
     let mut order = Vec::with_capacity(a);
     let primal = primal_value(rows, a, t, &y, rho, &mut order);
@@ -998,8 +997,8 @@ mod tests {
             let rho = with_rho.then_some(2.0);
             let s = s.min(a);
             let keep = vec![keep; t];
-            let reference = solve_lp(&rows, a, t, s, rho, &keep).unwrap();
             let pr = Pruned::new(&rows, a, t, rho, &keep);
+            let reference = solve_lp(&rows, a, t, s, rho, &pr).unwrap();
             let value = |y: &[f64]| (0..t).map(|j| pr.phi(j, y).0).sum::<f64>();
             let all_slack = pr.slack.iter().all(|c| c.is_finite());
             let Some(ours) = solve(&pr, a, s, 1e-9) else {

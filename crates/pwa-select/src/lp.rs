@@ -58,9 +58,9 @@ pub(crate) struct LpSolution {
 }
 
 /// Solves `min sum L z` over the candidates whose rows are `rows` (`a x T`, row-major), with
-/// budget `s` and optional outlier cost `rho`, each observation `j` keeping its `keep[j]`
-/// cheapest candidates and a slack for the rest ([`Pruned`], which says why the bound stays
-/// valid). With `keep[j] >= a` and no `rho` this is the exact LP. The primal value is recomputed
+/// budget `s` and optional outlier cost `rho`, each observation keeping the cheapest candidates
+/// of `pr` and a slack for the rest ([`Pruned`], which says why the bound stays valid; built
+/// with the same `rows` and `rho`). With all candidates kept and no `rho` this is the exact LP. The primal value is recomputed
 /// exactly on all `a` candidates ([`primal_value`]).
 pub(crate) fn solve_lp(
     rows: &[f64],
@@ -68,9 +68,8 @@ pub(crate) fn solve_lp(
     t: usize,
     s: usize,
     rho: Option<f64>,
-    keep: &[usize],
+    pr: &Pruned,
 ) -> Result<LpSolution, SelectError> {
-    let pr = Pruned::new(rows, a, t, rho, keep);
     let nz = pr.pairs();
     let slack_of: Vec<Option<usize>> = {
         let mut i = 0;

@@ -144,6 +144,113 @@ impl Pruned {
     }
 }
 
+/// Every observation's active candidates sorted by loss (ties by index), kept across the rounds
+/// of column generation: new candidates are merged in (`O(|A|)` per observation, no comparison
+/// sort), and the pruned LP takes its first `keep_t` (the same lists as [`Pruned::new`]).
+pub(crate) struct ActiveOrder {
+    a: usize,
+    /// Observation `j`'s candidates are `idx[j * a..(j + 1) * a]`.
+    idx: Vec<u32>,
+}
+
+impl ActiveOrder {
+    /// The order of the `a` candidates whose rows are `rows` (`a x t`, row-major).
+    pub(crate) fn new(rows: &[f64], a: usize, t: usize) -> Self {
+        let mut order = ActiveOrder {
+            a: 0,
+            idx: Vec::new(),
+        };
+        order.extend(rows, a, t);
+        order
+    }
+
+    /// Merges candidates `self.a..a` (rows already appended to `rows`, `a x t`) into the order.
+    pub(crate) fn extend(&mut self, rows: &[f64], a: usize, t: usize) {
+        assert_eq!(rows.len(), a * t);
+        let old = self.a;
+        assert!(a >= old);
+        let mut idx = vec![0u32; a * t];
+        let chunk = OBS_CHUNK * a.max(1);
+        idx.par_chunks_mut(chunk).enumerate().for_each(|(c, out)| {
+            let mut fresh: Vec<u32> = Vec::with_capacity(a - old);
+            for (jj, row) in out.chunks_mut(a.max(1)).enumerate() {
+                let j = c * OBS_CHUNK + jj;
+                let key = |k: u32| (rows[k as usize * t + j], k);
+                let less = |p: u32, q: u32| {
+                    let (lp, kp) = key(p);
+                    let (lq, kq) = key(q);
+                    lp.total_cmp(&lq).then(kp.cmp(&kq)).is_lt()
+                };
+                fresh.clear();
+                fresh.extend(old as u32..a as u32);
+                fresh.sort_by(|&p, &q| key(p).0.total_cmp(&key(q).0).then(p.cmp(&q)));
+                let prev = &self.idx[j * old..(j + 1) * old];
+                let (mut i, mut f) = (0, 0);
+                for slot in row.iter_mut() {
+                    let take_prev = f == fresh.len() || (i < prev.len() && less(prev[i], fresh[f]));
+                    if take_prev {
+                        *slot = prev[i];
+                        i += 1;
+                    } else {
+                        *slot = fresh[f];
+                        f += 1;
+                    }
+                }
+            }
+        });
+        self.a = a;
+        self.idx = idx;
+    }
+
+    /// Observation `j`'s candidates, cheapest first.
+    #[inline]
+    pub(crate) fn of(&self, j: usize) -> &[u32] {
+        &self.idx[j * self.a..(j + 1) * self.a]
+    }
+}
+
+impl Pruned {
+    /// [`Pruned::new`] from the sorted lists of `order` (the same result, without sorting).
+    pub(crate) fn from_order(
+        rows: &[f64],
+        a: usize,
+        t: usize,
+        rho: Option<f64>,
+        keep: &[usize],
+        order: &ActiveOrder,
+    ) -> Self {
+        assert_eq!(rows.len(), a * t);
+        assert_eq!(keep.len(), t);
+        assert_eq!(order.a, a);
+        let mut p = Pruned {
+            start: Vec::with_capacity(t + 1),
+            idx: Vec::new(),
+            loss: Vec::new(),
+            slack: Vec::with_capacity(t),
+        };
+        p.start.push(0);
+        for j in 0..t {
+            let keep = keep[j].clamp(1, a.max(1));
+            let mut sl = rho.unwrap_or(f64::INFINITY);
+            for (kept, &k) in order.of(j).iter().enumerate() {
+                let l = rows[k as usize * t + j];
+                if rho.is_some_and(|r| l >= r) {
+                    break;
+                }
+                if kept == keep {
+                    sl = sl.min(l);
+                    break;
+                }
+                p.idx.push(k);
+                p.loss.push(l);
+            }
+            p.slack.push(sl);
+            p.start.push(p.idx.len());
+        }
+        p
+    }
+}
+
 /// Random `a x t` row-major losses for the restricted-LP tests of `bundle` and `ipm`: family 0
 /// continuous in `[0, 3)`, 1 drawn from `{0, 1, 4}` (ties, often a fractional optimum), 2 over
 /// eight decades.
@@ -158,4 +265,39 @@ pub(crate) fn random_rows(seed: u64, family: u8, a: usize, t: usize) -> Vec<f64>
             _ => 10f64.powf(rng.random_range(-4.0..4.0)),
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// The pruned LP built from the incrementally merged order (candidates added in batches,
+        /// as column generation does) is the one [`Pruned::new`] sorts from scratch, ties
+        /// included.
+        #[test]
+        fn from_order_equals_new(seed in 0u64..1_000_000, family in 0u8..3, a in 1usize..12,
+                                 t in 1usize..600, keep in 1usize..6, with_rho in any::<bool>(),
+                                 batch in 1usize..5) {
+            let rows = random_rows(seed, family, a, t);
+            let rho = with_rho.then_some(1.0);
+            let keep: Vec<usize> = (0..t).map(|j| 1 + (j * 7 + keep) % 6).collect();
+            let first = batch.min(a);
+            let mut order = ActiveOrder::new(&rows[..first * t], first, t);
+            let mut n = first;
+            while n < a {
+                n = (n + batch).min(a);
+                order.extend(&rows[..n * t], n, t);
+            }
+            let p = Pruned::from_order(&rows, a, t, rho, &keep, &order);
+            let q = Pruned::new(&rows, a, t, rho, &keep);
+            prop_assert_eq!(&p.start, &q.start);
+            prop_assert_eq!(&p.idx, &q.idx);
+            prop_assert_eq!(&p.loss, &q.loss);
+            prop_assert_eq!(&p.slack, &q.slack);
+        }
+    }
 }

@@ -5,6 +5,7 @@ use std::time::Instant;
 use ndarray::ArrayView2;
 
 use crate::integer::{self, IntegerState};
+use crate::pruned::{ActiveOrder, Pruned};
 use crate::source::{self, Source};
 use crate::{
     LossOracle, RestrictedSolver, SelectConfig, SelectError, SelectStatus, Selection, SolverChoice,
@@ -124,7 +125,8 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                 src.fetch_row(k, &mut rows[k * t..(k + 1) * t]);
             }
             passes += 1;
-            let sol = lp::solve_lp(&rows, n, t, s, rho, &vec![n; t])?;
+            let pr = Pruned::new(&rows, n, t, rho, &vec![n; t]);
+            let sol = lp::solve_lp(&rows, n, t, s, rho, &pr)?;
             drop(rows);
             let mut v = sol.v;
             let bound = source::dual_bound(&src, &mut v, rho, s, &mut g, &mut scratch);
@@ -159,6 +161,7 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
             let mut warm_cuts: Vec<Vec<f64>> = Vec::new();
             let mut order: Vec<usize> = Vec::new();
             let mut keep = vec![cfg.keep_per_observation.max(s + 1); t];
+            let mut sorted = ActiveOrder::new(&rows, active.len(), t);
             let mut use_ipm = cfg.restricted_solver == RestrictedSolver::InteriorPoint;
             let cut_limit = cfg
                 .max_cuts
@@ -170,15 +173,16 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                 let mut warm = vec![0.0; a];
                 warm[..best_y.len()].copy_from_slice(&best_y);
                 let r_tol = restricted_tol(tol, last_gap);
+                let pr = Pruned::from_order(&rows, a, t, rho, &keep, &sorted);
                 let fast = match cfg.restricted_solver {
-                    _ if use_ipm => ipm::solve_restricted(&rows, a, t, s, rho, &keep, r_tol),
+                    _ if use_ipm => ipm::solve_restricted(&rows, a, t, s, rho, &pr, r_tol),
                     RestrictedSolver::CuttingPlane => bundle::solve_restricted(
                         &rows,
                         a,
                         t,
                         s,
                         rho,
-                        &keep,
+                        &pr,
                         &warm,
                         &mut warm_cuts,
                         cut_limit,
@@ -206,7 +210,7 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                             .then(|| {
                                 use_ipm = true;
                                 count.stalls += 1;
-                                ipm::solve_restricted(&rows, a, t, s, rho, &keep, r_tol)
+                                ipm::solve_restricted(&rows, a, t, s, rho, &pr, r_tol)
                             })
                             .flatten();
                         match ip {
@@ -217,7 +221,7 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                             }
                             None => {
                                 count.clarabel_rounds += 1;
-                                lp::solve_lp(&rows, a, t, s, rho, &keep)?
+                                lp::solve_lp(&rows, a, t, s, rho, &pr)?
                             }
                         }
                     }
@@ -234,7 +238,7 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                 // Grow them right away when they are many (an observation at a time would take
                 // a round each); otherwise only once no candidate prices out (growing changes
                 // the restricted LP, which costs the cutting planes their warm start).
-                let short = slack_users(&rows, a, t, rho, &sol.y, &keep);
+                let short = slack_users(&rows, t, rho, &sol.y, &keep, &sorted);
                 let grew =
                     short.len() * GROW_EAGER_FRACTION >= t && grow_keep(&mut keep, &short, a);
                 let mut v = sol.v;
@@ -278,6 +282,7 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
                     rows.resize(old + t, 0.0);
                     src.fetch_row(k, &mut rows[old..]);
                 }
+                sorted.extend(&rows, active.len(), t);
                 max_active = max_active.max(active.len());
             }
             let mut y_full = vec![0.0; active.len()];
@@ -384,27 +389,28 @@ fn restricted_tol(tol: f64, gap: f64) -> f64 {
 /// feasible for the restricted LP at the same cost, hence optimal for it.
 fn slack_users(
     rows: &[f64],
-    a: usize,
     t: usize,
     rho: Option<f64>,
     y: &[f64],
     keep: &[usize],
+    sorted: &ActiveOrder,
 ) -> Vec<usize> {
     let mut short = Vec::new();
-    let mut cand: Vec<(f64, usize)> = Vec::with_capacity(a);
-    for (j, kj) in keep.iter().enumerate() {
-        cand.clear();
-        cand.extend(
-            (0..a)
-                .map(|k| (rows[k * t + j], k))
-                .filter(|&(l, _)| rho.is_none_or(|r| l < r)),
-        );
-        if *kj >= cand.len() {
-            continue;
+    for (j, &kj) in keep.iter().enumerate() {
+        // The first `kj` candidates below `rho`, and whether any is left out.
+        let mut held = 0.0;
+        let mut dropped = false;
+        for (i, &k) in sorted.of(j).iter().enumerate() {
+            if rho.is_some_and(|r| rows[k as usize * t + j] >= r) {
+                break;
+            }
+            if i == kj {
+                dropped = true;
+                break;
+            }
+            held += y[k as usize];
         }
-        cand.select_nth_unstable_by(*kj - 1, |p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
-        let held: f64 = cand[..*kj].iter().map(|&(_, k)| y[k]).sum();
-        if held < 1.0 - 1e-9 {
+        if dropped && held < 1.0 - 1e-9 {
             short.push(j);
         }
     }
