@@ -71,13 +71,7 @@ impl Pruned {
                 (idx, loss, len, slack)
             })
             .collect();
-        let mut p = Pruned {
-            start: Vec::with_capacity(t + 1),
-            idx: Vec::new(),
-            loss: Vec::new(),
-            slack: Vec::with_capacity(t),
-        };
-        p.start.push(0);
+        let mut p = Pruned::empty(t);
         for (idx, loss, len, slack) in parts {
             p.idx.extend_from_slice(&idx);
             p.loss.extend_from_slice(&loss);
@@ -88,6 +82,18 @@ impl Pruned {
             }
         }
         p
+    }
+
+    /// No observation yet, room for `t`.
+    fn empty(t: usize) -> Self {
+        let mut start = Vec::with_capacity(t + 1);
+        start.push(0);
+        Pruned {
+            start,
+            idx: Vec::new(),
+            loss: Vec::new(),
+            slack: Vec::with_capacity(t),
+        }
     }
 
     /// Number of observations.
@@ -222,13 +228,7 @@ impl Pruned {
         assert_eq!(rows.len(), a * t);
         assert_eq!(keep.len(), t);
         assert_eq!(order.a, a);
-        let mut p = Pruned {
-            start: Vec::with_capacity(t + 1),
-            idx: Vec::new(),
-            loss: Vec::new(),
-            slack: Vec::with_capacity(t),
-        };
-        p.start.push(0);
+        let mut p = Pruned::empty(t);
         for j in 0..t {
             let keep = keep[j].clamp(1, a.max(1));
             let mut sl = rho.unwrap_or(f64::INFINITY);
