@@ -153,7 +153,12 @@ fn pinv(c: &Array2<f64>) -> Option<Array2<f64>> {
 impl IdentifiedPlant {
     /// Converts `model` (sampled every `dt` s; n <= 2, full-column-rank C) for simulation and control.
     pub fn new(model: &PwaStateSpaceModel, dt: f64) -> Result<Self> {
-        let hybrid = discrete_to_hybrid(model, dt, &ConvertOptions::default())?;
+        let hybrid = discrete_to_hybrid(model, dt, &ConvertOptions::default()).map_err(|e| {
+            HopperError::Sim {
+                context: "converting the identified model to continuous time".into(),
+                source: e,
+            }
+        })?;
         let left_inverses = model
             .submodels
             .iter()

@@ -18,7 +18,8 @@
 //! ```
 
 pub mod control;
-pub mod convert;
+/// The conversion lives in `hybrid-sim` (it is general); re-exported here for compatibility.
+pub use hybrid_sim::convert;
 pub mod data;
 pub mod error;
 pub mod experiment;

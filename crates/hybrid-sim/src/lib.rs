@@ -12,6 +12,8 @@
 //! - [`Execution`]: segments with dense evaluation, [`Event`]s with what the costate needs
 //!   (`x-`, `x+`, `F(x-)`, `F(x+)`, guard gradient, `DR`, saltation matrix), fixed-rate sampling.
 //! - [`matfun`]: matrix exponential, logarithm, square root, Van Loan integrals of small matrices.
+//! - [`convert`]: an identified discrete-time `pwa_core::PwaStateSpaceModel` to a continuous-time
+//!   [`PwaHybrid`] ([`discrete_to_hybrid`]) and back for one state basis ([`hybrid_to_discrete`]).
 //! - Failures are [`SimError`]s: tangency (Assumption 1), Zeno-like event storms, states outside
 //!   every domain, non-finite values, bad settings.
 //!
@@ -33,6 +35,7 @@
 // Validation uses `!(x > 0.0)` on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod convert;
 mod error;
 mod events;
 mod exact;
@@ -45,6 +48,7 @@ mod rk;
 mod settings;
 mod system;
 
+pub use convert::{ConvertOptions, discrete_to_hybrid, discretize_zoh, hybrid_to_discrete};
 pub use error::SimError;
 pub use exact::{ExactFlow, MAX_INPUT_DEGREE, affine_flow_constant};
 pub use execution::{Event, Execution, Samples, Segment, SimStats};

@@ -1,12 +1,12 @@
 //! Discrete-time state-space PWA models to continuous-time [`PwaHybrid`]s and back (paper Section 3.1).
 //!
-//! This module knows nothing about the hopper; it will move to `hybrid-sim` once that crate
-//! depends on `pwa-core`.
+//! General (it knows nothing about the hopper): any identified `pwa_core::PwaStateSpaceModel`
+//! with an argmax partition over the state (or over `[x; u]`, frozen at an input).
 //!
 //! **Modes.** Submodel `i`, `x(t+1) = A_i x + B_i u + g_i`, is read as the exact zero-order-hold
 //! discretization with period `dt` of `x' = A x + B u + c`: the matrix logarithm of
 //! `[[A_i, B_i, g_i], [0, I, 0], [0, 0, 1]]` divided by `dt` is `[[A, B, c], [0, 0, 0]]`
-//! ([`hybrid_sim::AffineMode::from_discrete_zoh`]). This needs no eigenvalue of `A_i` on the
+//! ([`crate::AffineMode::from_discrete_zoh`]). This needs no eigenvalue of `A_i` on the
 //! closed negative real axis.
 //!
 //! **Guards.** The partition `region(x) = argmax_i (w_i . x + b_i)` is read in the coordinates of
@@ -22,12 +22,13 @@
 //! with `C_j^+` the left inverse of a full-column-rank `C_j`. When both modes share the output
 //! basis (`C_i = C_j`, `h_i = h_j` exactly) the reset is the identity.
 
-use hybrid_sim::{AffineMode, HyperplaneGuard, PwaHybrid, matfun};
 use ndarray::{Array1, Array2};
 use pwa_core::{Partition, PartitionDomain, PwaStateSpaceModel, StateSpaceSubmodel};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{HopperError, Result};
+use crate::{AffineMode, HyperplaneGuard, PwaHybrid, SimError, matfun};
+
+type Result<T> = std::result::Result<T, SimError>;
 
 /// Options of [`discrete_to_hybrid`].
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -38,11 +39,9 @@ pub struct ConvertOptions {
     pub u_ref: Vec<f64>,
 }
 
-fn sim_err(what: String) -> impl FnOnce(hybrid_sim::SimError) -> HopperError {
-    move |e| HopperError::Sim {
-        context: what,
-        source: e,
-    }
+/// Says which step of the conversion failed.
+fn sim_err(what: String) -> impl FnOnce(SimError) -> SimError {
+    move |e| SimError::InvalidModel(format!("{what}: {e}"))
 }
 
 /// Left inverse `(C^T C)^-1 C^T` of a full-column-rank `C` (q x n), by Gaussian elimination
@@ -60,7 +59,7 @@ fn left_inverse(c: &Array2<f64>, mode: usize) -> Result<Array2<f64>> {
             .max_by(|&a, &b| m[[a, col]].abs().total_cmp(&m[[b, col]].abs()))
             .unwrap_or(col);
         if m[[piv, col]].abs() <= 1e-13 * scale {
-            return Err(HopperError::InvalidModel(format!(
+            return Err(SimError::InvalidModel(format!(
                 "submodel {mode}: C ({q} x {n}) does not have full column rank, so its state cannot be \
                  recovered from the output (needed for the reset into this mode)"
             )));
@@ -106,11 +105,11 @@ pub fn discrete_to_hybrid(
     opts: &ConvertOptions,
 ) -> Result<PwaHybrid> {
     if !(dt.is_finite() && dt > 0.0) {
-        return Err(crate::error::bad(
-            "discrete_to_hybrid::dt",
-            dt,
-            "the sample period must be finite and > 0",
-        ));
+        return Err(SimError::InvalidSetting {
+            name: "discrete_to_hybrid::dt",
+            value: dt,
+            reason: "the sample period must be finite and > 0",
+        });
     }
     let (n, p, s) = (model.n_states(), model.n_inputs(), model.n_modes());
     let u_ref = if opts.u_ref.is_empty() {
@@ -119,7 +118,7 @@ pub fn discrete_to_hybrid(
         opts.u_ref.clone()
     };
     if u_ref.len() != p {
-        return Err(HopperError::InvalidModel(format!(
+        return Err(SimError::InvalidArgument(format!(
             "ConvertOptions::u_ref has {} entries, the model has p = {p} inputs",
             u_ref.len()
         )));
@@ -235,12 +234,57 @@ pub fn hybrid_to_discrete(
             gd,
             Array1::zeros(n),
         )
-        .map_err(|e| HopperError::InvalidModel(format!("submodel {i}: {e}")))?;
+        .map_err(|e| SimError::InvalidModel(format!("submodel {i}: {e}")))?;
         subs.push(sub);
     }
-    Ok(PwaStateSpaceModel::new(
-        subs,
-        partition,
-        PartitionDomain::StateOnly,
-    )?)
+    PwaStateSpaceModel::new(subs, partition, PartitionDomain::StateOnly)
+        .map_err(|e| SimError::InvalidModel(format!("the discretized model: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::array;
+
+    /// Scalar modes `x' = a x + b u + c`: the zero-order hold is known in closed form,
+    /// `A_d = e^(a dt)`, `B_d = (e^(a dt) - 1) / a * b`, `g_d = (e^(a dt) - 1) / a * c`, and the
+    /// conversion of the discretized two-mode model gives the modes back, with the guards of
+    /// the partition `x < 1` (mode 0) / `x > 1` (mode 1).
+    #[test]
+    fn scalar_modes_round_trip_through_the_closed_form() {
+        let dt = 0.05;
+        let modes = [(-2.0, 0.5, 1.0), (0.7, -1.5, -0.3)];
+        let mut sys = PwaHybrid::new(1);
+        for &(a, b, c) in &modes {
+            sys.add_mode(
+                AffineMode::new(array![[a]].view(), array![[b]].view(), array![c].view()).unwrap(),
+            )
+            .unwrap();
+        }
+        // region(x) = argmax(w_i x + b_i): w = (-1, 0), b = (1, 0) picks mode 0 iff x < 1.
+        let partition = Partition::new(array![[-1.0], [0.0]], array![1.0, 0.0]).unwrap();
+        let model = hybrid_to_discrete(&sys, dt, partition).unwrap();
+        for (sub, &(a, b, c)) in model.submodels.iter().zip(&modes) {
+            let e = (a * dt).exp();
+            let phi = (e - 1.0) / a;
+            assert!((sub.a[[0, 0]] - e).abs() < 1e-14);
+            assert!((sub.b[[0, 0]] - phi * b).abs() < 1e-14);
+            assert!((sub.g[0] - phi * c).abs() < 1e-14);
+        }
+        let back = discrete_to_hybrid(&model, dt, &ConvertOptions::default()).unwrap();
+        assert_eq!(back.modes().len(), 2);
+        for (mode, &(a, b, c)) in back.modes().iter().zip(&modes) {
+            assert!((mode.a()[0] - a).abs() < 1e-11, "a {} vs {a}", mode.a()[0]);
+            assert!((mode.b()[0] - b).abs() < 1e-11, "b {} vs {b}", mode.b()[0]);
+            assert!((mode.c()[0] - c).abs() < 1e-11, "c {} vs {c}", mode.c()[0]);
+        }
+        // Bad input is named.
+        let err = discrete_to_hybrid(&model, -1.0, &ConvertOptions::default()).unwrap_err();
+        assert!(err.to_string().contains("discrete_to_hybrid::dt"), "{err}");
+        let opts = ConvertOptions {
+            u_ref: vec![0.0, 0.0],
+        };
+        let err = discrete_to_hybrid(&model, dt, &opts).unwrap_err();
+        assert!(err.to_string().contains("u_ref"), "{err}");
+    }
 }
