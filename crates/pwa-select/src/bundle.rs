@@ -5,9 +5,11 @@
 //! candidates (sorted by loss) with capacities `y_k`, then from its slack. It is convex and
 //! piecewise linear; with `v_t` the loss of the marginal supplier, `g_k = -(v_t - L_kt)_+` is a
 //! subgradient, and `(v_t, (v_t - L_kt)_+)` is feasible for the observation's dual. The master
-//! problem `min theta` over the cuts is a tiny LP (`|A| + 1` variables) solved by the warm-started
-//! dual simplex of `master.rs` (Clarabel if that fails); its cut multipliers `mu_i` (summing to one with the lower-bound row) combine the cut points' duals
-//! into a restricted dual `v` whose value is the master value.
+//! problem `min theta` over the cuts is a tiny LP (`|A| + 1` variables) solved by the
+//! warm-started dual simplex of `master.rs` (Clarabel if that fails); its cut multipliers `mu_i`
+//! (summing to one with the lower-bound row) combine the cut points' duals into a restricted dual
+//! `v` whose value is the master value. Query points are stabilised (in-out, see
+//! `docs/selection.md`).
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, SolverStatus, SupportedConeT};

@@ -295,8 +295,8 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
             };
             let name = format!(
                 "dedicated (column generation, {kind} restricted LP: {} cuts, {} master LPs \
-                 left to Clarabel, {} cutting-plane stalls, {} interior-point rounds of {} iterations in all, {} Clarabel rounds, \
-                 last {last:?})",
+                 left to Clarabel, {} cutting-plane stalls, {} interior-point rounds of {} \
+                 iterations in all, {} Clarabel rounds, last {last:?})",
                 count.cuts,
                 count.master_fallbacks,
                 count.stalls,
