@@ -73,6 +73,8 @@ pub(crate) struct Master {
     x: Vec<f64>,
     lam: Vec<f64>,
     since_refactor: usize,
+    /// Scratch of [`Master::most_violated`]: which cuts, then lower and upper bounds, are in `W`.
+    marks: Vec<bool>,
 }
 
 impl Master {
@@ -100,6 +102,7 @@ impl Master {
             x,
             lam,
             since_refactor: 0,
+            marks: Vec::new(),
         }
     }
 
@@ -253,12 +256,23 @@ impl Master {
 
     /// The most violated constraint outside the working set, by distance from `x`, if any is
     /// violated beyond the tolerance.
-    fn most_violated(&self) -> Option<Con> {
+    fn most_violated(&mut self) -> Option<Con> {
         let a = self.a;
         let m = self.cuts();
-        let mut in_work_cut = vec![false; m];
-        let mut in_lower = vec![false; a];
-        let mut in_upper = vec![false; a];
+        let mut marks = std::mem::take(&mut self.marks);
+        marks.clear();
+        marks.resize(m + 2 * a, false);
+        let found = self.most_violated_with(&mut marks);
+        self.marks = marks;
+        found
+    }
+
+    /// [`Master::most_violated`] with `marks` (all false, length cuts + 2a) as scratch.
+    fn most_violated_with(&self, marks: &mut [bool]) -> Option<Con> {
+        let a = self.a;
+        let m = self.cuts();
+        let (in_work_cut, bounds) = marks.split_at_mut(m);
+        let (in_lower, in_upper) = bounds.split_at_mut(a);
         let (mut hi, mut lo, mut th) = (false, false, false);
         for c in &self.work {
             match *c {
