@@ -11,7 +11,11 @@ use std::time::Instant;
 
 use anyhow::Context;
 use ndarray::Array2;
-use pwa_select::{LossOracle, RestrictedSolver, SelectConfig, Selection, SolverChoice};
+use pwa_select::{
+    LossOracle, RestrictedSolver, SelectConfig, SelectStatus, Selection, SolverChoice,
+};
+
+use crate::pmedian;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -61,9 +65,84 @@ pub struct Args {
     /// Threads (0 = rayon's default, all cores).
     #[arg(long, default_value_t = 0)]
     threads: usize,
-    /// Seed of the generator.
-    #[arg(long, default_value_t = 7)]
-    seed: u64,
+    /// Seeds of the generator (comma separated; every case runs once per seed).
+    #[arg(long, value_delimiter = ',', default_value = "7")]
+    seed: Vec<u64>,
+    /// Instance family: `pwarx` (loss matrices of local least-squares PWARX candidates) or
+    /// `pmedian` (random geometric graphs and Euclidean instances, see `pmedian.rs`).
+    #[arg(long, default_value = "pwarx")]
+    family: String,
+    /// PWARX: signal-to-noise ratios in dB (comma separated; every value is a case).
+    #[arg(long, value_delimiter = ',', default_value = "30")]
+    snr_db: Vec<f64>,
+    /// PWARX: fraction of gross output outliers in the outlier variants.
+    #[arg(long, default_value_t = 0.05)]
+    outlier_fraction: f64,
+    /// PWARX: ranges `LO-HI` of the outliers' magnitude in standard deviations of the output
+    /// (comma separated; every range is a case).
+    #[arg(long, value_delimiter = ',', default_value = "5-10")]
+    outlier_magnitude: Vec<String>,
+    /// PWARX: mode sizes, `equal` (thirds of the input range) or `skewed` (10%, 70%, 20%)
+    /// (comma separated; every value is a case).
+    #[arg(long, value_delimiter = ',', default_value = "equal")]
+    mode_sizes: Vec<String>,
+    /// p-median: numbers of vertices (comma separated).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "100,200,300,400,500,600,700,800,900"
+    )]
+    pm_sizes: Vec<usize>,
+    /// p-median: kinds, `graph` and/or `euclid` (comma separated).
+    #[arg(long, value_delimiter = ',', default_value = "graph,euclid")]
+    pm_kinds: Vec<String>,
+    /// p-median: values of p (comma separated; default 5, 10, n/10, n/5, n/3).
+    #[arg(long, value_delimiter = ',')]
+    pm_p: Vec<usize>,
+    /// p-median: neighbours k of each vertex in the random geometric graph.
+    #[arg(long, default_value_t = 5)]
+    pm_neighbours: usize,
+    /// Also solve the full LP by HiGHS' single-threaded dual simplex through
+    /// `scripts/highs_select.py` (needs `python3` with `highspy`), side by side.
+    #[arg(long)]
+    highs: bool,
+}
+
+/// How a PWARX data set is generated (defaults: the original benchmark).
+#[derive(Clone, Copy, Debug)]
+pub struct PwarxSpec {
+    /// Observations = candidates.
+    pub t: usize,
+    /// Neighbours of each local fit.
+    pub c: usize,
+    /// Whether gross output outliers are added.
+    pub outliers: bool,
+    /// Seed.
+    pub seed: u64,
+    /// Signal-to-noise ratio in dB.
+    pub snr_db: f64,
+    /// Probability that an output is a gross outlier.
+    pub outlier_fraction: f64,
+    /// Outlier magnitude range in output standard deviations.
+    pub magnitude: (f64, f64),
+    /// Thresholds of `u(t-1)` between the modes.
+    pub split: (f64, f64),
+}
+
+impl PwarxSpec {
+    /// The original benchmark's data set.
+    pub fn new(t: usize, c: usize, outliers: bool, seed: u64) -> Self {
+        Self {
+            t,
+            c,
+            outliers,
+            seed,
+            snr_db: 30.0,
+            outlier_fraction: 0.05,
+            magnitude: (5.0, 10.0),
+            split: (-1.0 / 3.0, 1.0 / 3.0),
+        }
+    }
 }
 
 /// Regressors, outputs and candidate parameters of one generated problem.
@@ -80,10 +159,10 @@ pub struct Problem {
 
 const THETA_TRUE: [[f64; 3]; 3] = [[0.5, 1.0, 0.4], [-0.6, 0.4, 0.0], [0.3, -1.0, -0.5]];
 
-fn mode_of(u: f64) -> usize {
-    if u < -1.0 / 3.0 {
+fn mode_of(u: f64, split: (f64, f64)) -> usize {
+    if u < split.0 {
         0
-    } else if u <= 1.0 / 3.0 {
+    } else if u <= split.1 {
         1
     } else {
         2
@@ -98,13 +177,14 @@ fn gauss(rng: &mut ChaCha8Rng) -> f64 {
 }
 
 /// A seeded PWARX data set with `t` observations and its `t` local least-squares candidates.
-pub fn generate(t: usize, c: usize, outliers: bool, seed: u64) -> Problem {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+pub fn generate(spec: &PwarxSpec) -> Problem {
+    let (t, c, outliers) = (spec.t, spec.c, spec.outliers);
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let u: Vec<f64> = (0..=t).map(|_| rng.random_range(-1.0..1.0)).collect();
     let simulate = |noise: &[f64]| {
         let mut y = vec![0.0; t + 1];
         for i in 1..=t {
-            let th = THETA_TRUE[mode_of(u[i - 1])];
+            let th = THETA_TRUE[mode_of(u[i - 1], spec.split)];
             y[i] = th[0] * y[i - 1] + th[1] * u[i - 1] + th[2] + noise[i];
         }
         y
@@ -112,7 +192,7 @@ pub fn generate(t: usize, c: usize, outliers: bool, seed: u64) -> Problem {
     let clean = simulate(&vec![0.0; t + 1]);
     let mean = clean.iter().sum::<f64>() / clean.len() as f64;
     let var = clean.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / clean.len() as f64;
-    let noise_var = var / 1000.0; // 30 dB
+    let noise_var = var / 10f64.powf(spec.snr_db / 10.0);
     let noise: Vec<f64> = (0..=t)
         .map(|_| noise_var.sqrt() * gauss(&mut rng))
         .collect();
@@ -120,9 +200,10 @@ pub fn generate(t: usize, c: usize, outliers: bool, seed: u64) -> Problem {
     if outliers {
         let sd = var.sqrt();
         for v in y.iter_mut().skip(1) {
-            if rng.random::<f64>() < 0.05 {
+            if rng.random::<f64>() < spec.outlier_fraction {
                 let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
-                *v += sign * sd * rng.random_range(5.0..10.0);
+                let (lo, hi) = spec.magnitude;
+                *v += sign * sd * rng.random_range(lo..hi);
             }
         }
     }
@@ -280,6 +361,102 @@ fn row(case: &str, n: usize, sel: &Selection, extra: &str) {
     );
 }
 
+/// What HiGHS reported for the full LP (`scripts/highs_select.py`).
+struct Highs {
+    value: f64,
+    seconds: f64,
+    status: String,
+}
+
+/// Writes `m` as a little-endian float64 `.npy` file (C order).
+fn write_npy(path: &std::path::Path, m: &Array2<f64>) -> anyhow::Result<()> {
+    let mut header = format!(
+        "{{'descr': '<f8', 'fortran_order': False, 'shape': ({}, {}), }}",
+        m.nrows(),
+        m.ncols()
+    );
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = Vec::with_capacity(10 + header.len() + 8 * m.len());
+    bytes.extend_from_slice(b"\x93NUMPY\x01\x00");
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    for x in m.iter() {
+        bytes.extend_from_slice(&x.to_le_bytes());
+    }
+    std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Solves the full LP of `loss` by HiGHS' dual simplex on one thread, through the script.
+fn run_highs(loss: &Array2<f64>, s: usize, rho: Option<f64>) -> anyhow::Result<Highs> {
+    let dir = std::env::temp_dir().join(format!("bench-select-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join("loss.npy");
+    write_npy(&path, loss)?;
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../scripts/highs_select.py");
+    let mut cmd = std::process::Command::new("python3");
+    cmd.arg(script).arg(&path).arg("--modes").arg(s.to_string());
+    if let Some(r) = rho {
+        cmd.arg("--outlier-cost").arg(format!("{r:e}"));
+    }
+    let out = cmd
+        .output()
+        .context("running python3 scripts/highs_select.py")?;
+    std::fs::remove_file(&path).ok();
+    if !out.status.success() {
+        anyhow::bail!(
+            "scripts/highs_select.py failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text
+        .lines()
+        .rev()
+        .find(|l| l.starts_with('{'))
+        .context("no JSON line from scripts/highs_select.py")?;
+    let v: serde_json::Value = serde_json::from_str(line)?;
+    Ok(Highs {
+        value: v["value"].as_f64().unwrap_or(f64::NAN),
+        seconds: v["seconds"].as_f64().unwrap_or(f64::NAN),
+        status: v["status"].as_str().unwrap_or("?").to_string(),
+    })
+}
+
+/// The settings of the dedicated solver from the options.
+fn config(args: &Args, s: usize, restricted: RestrictedSolver) -> SelectConfig {
+    let mut cfg = SelectConfig::new(s);
+    cfg.gap_tolerance = args.gap;
+    cfg.keep_per_observation = args.keep;
+    cfg.columns_per_iteration = args.columns;
+    cfg.restricted_solver = restricted;
+    cfg.max_cuts = args.max_cuts;
+    cfg.solver = SolverChoice::Dedicated;
+    cfg
+}
+
+fn parse_range(r: &str) -> anyhow::Result<(f64, f64)> {
+    let (lo, hi) = r
+        .split_once('-')
+        .with_context(|| format!("--outlier-magnitude: expected LO-HI, got {r}"))?;
+    let (lo, hi): (f64, f64) = (lo.trim().parse()?, hi.trim().parse()?);
+    if !(lo.is_finite() && hi > lo) {
+        anyhow::bail!("--outlier-magnitude: expected LO < HI, got {r}");
+    }
+    Ok((lo, hi))
+}
+
+fn parse_split(m: &str) -> anyhow::Result<(f64, f64)> {
+    match m {
+        "equal" => Ok((-1.0 / 3.0, 1.0 / 3.0)),
+        // 10%, 70%, 20% of the uniform input on [-1, 1].
+        "skewed" => Ok((-0.8, 0.6)),
+        o => anyhow::bail!("--mode-sizes: expected equal or skewed, got {o}"),
+    }
+}
+
 /// Runs the task.
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.threads > 0 {
@@ -288,6 +465,126 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .build_global()
             .context("building the thread pool")?;
     }
+    let restricted = match args.restricted.as_str() {
+        "interior-point" => RestrictedSolver::InteriorPoint,
+        "cutting-plane" => RestrictedSolver::CuttingPlane,
+        "clarabel" => RestrictedSolver::Clarabel,
+        other => anyhow::bail!(
+            "--restricted: expected interior-point, cutting-plane or clarabel, got {other}"
+        ),
+    };
+    match args.family.as_str() {
+        "pwarx" => run_pwarx(&args, restricted),
+        "pmedian" => run_pmedian(&args, restricted),
+        o => anyhow::bail!("--family: expected pwarx or pmedian, got {o}"),
+    }
+}
+
+fn run_pmedian(args: &Args, restricted: RestrictedSolver) -> anyhow::Result<()> {
+    let kinds = args
+        .pm_kinds
+        .iter()
+        .map(|k| pmedian::Kind::parse(k))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    println!(
+        "bench-select p-median: gap = {:e}, graph neighbours = {}, threads = {}, HiGHS: {}",
+        args.gap,
+        args.pm_neighbours,
+        rayon::current_num_threads(),
+        if args.highs {
+            "dual simplex, 1 thread, full LP"
+        } else {
+            "not run (--highs)"
+        }
+    );
+    println!(
+        "{:<7} {:>4} {:>4} {:>4} {:>9} {:>6} {:>5} {:>6} {:>6} {:>10} {:>10} {:<14} {:>9} {:>8} {:>8}",
+        "kind",
+        "n",
+        "p",
+        "seed",
+        "seconds",
+        "passes",
+        "iters",
+        "nodes",
+        "active",
+        "gap",
+        "lp_gap",
+        "status",
+        "highs_s",
+        "ratio",
+        "peakMiB"
+    );
+    let (mut total, mut proved, mut worst) = (0usize, 0usize, 0.0f64);
+    let mut worst_ratio_p50: f64 = 0.0;
+    for &seed in &args.seed {
+        for &kind in &kinds {
+            for &n in &args.pm_sizes {
+                let loss = pmedian::distances(kind, n, args.pm_neighbours, seed);
+                let ps = if args.pm_p.is_empty() {
+                    pmedian::p_values(n)
+                } else {
+                    args.pm_p.iter().copied().filter(|&p| p < n).collect()
+                };
+                for p in ps {
+                    let cfg = config(args, p, restricted);
+                    let sel = pwa_select::select(loss.view(), &cfg)?;
+                    total += 1;
+                    proved += usize::from(sel.status == SelectStatus::Optimal);
+                    worst = worst.max(sel.seconds);
+                    let (hs, ratio, agree) = if args.highs {
+                        let h = run_highs(&loss, p, None)?;
+                        let ratio = sel.seconds / h.seconds;
+                        if p >= 50 {
+                            worst_ratio_p50 = worst_ratio_p50.max(ratio);
+                        }
+                        let agree = (h.value - sel.lp_objective).abs()
+                            <= 1e-6 * h.value.abs().max(1e-12)
+                            || sel.lower_bound <= h.value * (1.0 + 1e-9);
+                        (
+                            format!("{:>9.3}", h.seconds),
+                            format!("{ratio:>8.2}"),
+                            format!(
+                                " highs {} LP {:.9e} (bound <= HiGHS LP: {agree})",
+                                h.status, h.value
+                            ),
+                        )
+                    } else {
+                        ("-".into(), "-".into(), String::new())
+                    };
+                    println!(
+                        "{:<7} {n:>4} {p:>4} {seed:>4} {:>9.3} {:>6} {:>5} {:>6} {:>6} {:>10.2e} {:>10.2e} {:<14} {hs:>9} {ratio:>8} {:>8.0} cost {:.9e} bound {:.9e}{agree} | {}",
+                        kind.name(),
+                        sel.seconds,
+                        sel.passes,
+                        sel.iterations,
+                        sel.nodes,
+                        sel.active_candidates,
+                        sel.gap,
+                        sel.lp_gap,
+                        format!("{:?}", sel.status),
+                        peak_mib(),
+                        sel.integer_cost,
+                        sel.lower_bound,
+                        sel.solver
+                    );
+                }
+            }
+        }
+    }
+    println!(
+        "proved optimal: {proved} of {total}; worst time {worst:.2} s; worst time ratio \
+         dedicated / HiGHS at p >= 50: {}",
+        if args.highs {
+            format!("{worst_ratio_p50:.2}")
+        } else {
+            "not measured".into()
+        }
+    );
+    Ok(())
+}
+
+fn run_pwarx(args: &Args, restricted: RestrictedSolver) -> anyhow::Result<()> {
     println!(
         "bench-select: s = {}, c = {}, gap = {:e}, keep = {}, columns = {}, threads = {}",
         args.modes,
@@ -331,50 +628,47 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .filter(|v| args.only.iter().any(|o| o == v.0))
         .collect();
     }
-    let restricted = match args.restricted.as_str() {
-        "interior-point" => RestrictedSolver::InteriorPoint,
-        "cutting-plane" => RestrictedSolver::CuttingPlane,
-        "clarabel" => RestrictedSolver::Clarabel,
-        other => anyhow::bail!(
-            "--restricted: expected interior-point, cutting-plane or clarabel, got {other}"
-        ),
-    };
-    for &n in &args.sizes {
-        for &(name, outl, use_rho) in &variants {
-            let t0 = Instant::now();
-            let prob = generate(n, args.neighbours, outl, args.seed);
-            let loss = prob.dense();
-            let gen_s = t0.elapsed().as_secs_f64();
-            let mut cfg = SelectConfig::new(args.modes);
-            cfg.gap_tolerance = args.gap;
-            cfg.keep_per_observation = args.keep;
-            cfg.columns_per_iteration = args.columns;
-            cfg.restricted_solver = restricted;
-            cfg.max_cuts = args.max_cuts;
-            // rho = 9 noise variances: a residual beyond 3 sigma is not explained by any mode.
-            cfg.outlier_cost = use_rho.then_some(9.0 * prob.noise_var);
-            cfg.solver = SolverChoice::Dedicated;
-            let ded = pwa_select::select(loss.view(), &cfg)?;
-            row(
-                name,
-                n,
-                &ded,
-                &format!("(data {gen_s:.2} s) {}", ded.solver),
-            );
-            if n <= args.clarabel_max {
-                cfg.solver = SolverChoice::Exact;
-                let ex = pwa_select::select(loss.view(), &cfg)?;
-                let same = (ex.lp_objective - ded.lp_objective).abs()
-                    <= 1e-6 * ex.lp_objective.abs().max(1e-12);
-                row(
-                    name,
-                    n,
-                    &ex,
-                    &format!(
-                        "ratio clarabel/dedicated = {:.0}x, LP values agree to 1e-6: {same}",
-                        ex.seconds / ded.seconds
-                    ),
-                );
+    let magnitudes = args
+        .outlier_magnitude
+        .iter()
+        .map(|r| parse_range(r))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let splits = args
+        .mode_sizes
+        .iter()
+        .map(|m| Ok((m.clone(), parse_split(m)?)))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    // Every combination of the generator's settings is a case; the worst time per variant and
+    // size is summarised at the end.
+    let mut worst: Vec<(String, usize, f64, String)> = Vec::new();
+    for &seed in &args.seed {
+        for &snr in &args.snr_db {
+            for &mag in &magnitudes {
+                for (split_name, split) in &splits {
+                    let setting = format!(
+                        "seed {seed}, {snr} dB, outliers {}-{} sd, modes {split_name}",
+                        mag.0, mag.1
+                    );
+                    println!("-- {setting}");
+                    for &n in &args.sizes {
+                        for &(name, outl, use_rho) in &variants {
+                            let mut spec = PwarxSpec::new(n, args.neighbours, outl, seed);
+                            spec.snr_db = snr;
+                            spec.outlier_fraction = args.outlier_fraction;
+                            spec.magnitude = mag;
+                            spec.split = *split;
+                            let sel = run_pwarx_case(args, restricted, &spec, name, use_rho)?;
+                            match worst.iter_mut().find(|w| w.0 == name && w.1 == n) {
+                                Some(w) if w.2 < sel.seconds => {
+                                    w.2 = sel.seconds;
+                                    w.3 = setting.clone();
+                                }
+                                Some(_) => {}
+                                None => worst.push((name.into(), n, sel.seconds, setting.clone())),
+                            }
+                        }
+                    }
+                }
             }
         }
     }
@@ -382,16 +676,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let n = args.matrix_free;
         for &(name, outl, use_rho) in &variants {
             let t0 = Instant::now();
-            let prob = generate(n, args.neighbours, outl, args.seed);
+            let prob = generate(&PwarxSpec::new(n, args.neighbours, outl, args.seed[0]));
             let gen_s = t0.elapsed().as_secs_f64();
-            let mut cfg = SelectConfig::new(args.modes);
-            cfg.gap_tolerance = args.gap;
-            cfg.keep_per_observation = args.keep;
-            cfg.columns_per_iteration = args.columns;
-            cfg.restricted_solver = restricted;
-            cfg.max_cuts = args.max_cuts;
+            let mut cfg = config(args, args.modes, restricted);
             cfg.outlier_cost = use_rho.then_some(9.0 * prob.noise_var);
-            cfg.solver = SolverChoice::Dedicated;
             let sel = pwa_select::select_matrix_free(&prob, &cfg)?;
             row(
                 &format!("mfree {name}"),
@@ -401,6 +689,63 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
         }
     }
+    for (name, n, secs, setting) in &worst {
+        println!("worst {name:<14} {n:>6}: {secs:.3} s ({setting})");
+    }
     println!("peakMiB is the process's VmHWM so far (monotone over the run).");
     Ok(())
+}
+
+fn run_pwarx_case(
+    args: &Args,
+    restricted: RestrictedSolver,
+    spec: &PwarxSpec,
+    name: &str,
+    use_rho: bool,
+) -> anyhow::Result<Selection> {
+    let n = spec.t;
+    let t0 = Instant::now();
+    let prob = generate(spec);
+    let loss = prob.dense();
+    let gen_s = t0.elapsed().as_secs_f64();
+    let mut cfg = config(args, args.modes, restricted);
+    // rho = 9 noise variances: a residual beyond 3 sigma is not explained by any mode.
+    cfg.outlier_cost = use_rho.then_some(9.0 * prob.noise_var);
+    let ded = pwa_select::select(loss.view(), &cfg)?;
+    row(
+        name,
+        n,
+        &ded,
+        &format!("(data {gen_s:.2} s) {}", ded.solver),
+    );
+    if n <= args.clarabel_max {
+        cfg.solver = SolverChoice::Exact;
+        let ex = pwa_select::select(loss.view(), &cfg)?;
+        let same =
+            (ex.lp_objective - ded.lp_objective).abs() <= 1e-6 * ex.lp_objective.abs().max(1e-12);
+        row(
+            name,
+            n,
+            &ex,
+            &format!(
+                "ratio clarabel/dedicated = {:.0}x, LP values agree to 1e-6: {same}",
+                ex.seconds / ded.seconds
+            ),
+        );
+    }
+    if args.highs {
+        let h = run_highs(&loss, args.modes, cfg.outlier_cost)?;
+        println!(
+            "{name:<14} {n:>6} {:<10} {:>9.3} HiGHS {} LP {:.9e}; dedicated LP {:.9e}, \
+             bound {:.9e}; ratio dedicated/HiGHS = {:.3}",
+            "highs",
+            h.seconds,
+            h.status,
+            h.value,
+            ded.lp_objective,
+            ded.lower_bound,
+            ded.seconds / h.seconds
+        );
+    }
+    Ok(ded)
 }

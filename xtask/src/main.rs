@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 mod bench_adjoint;
 mod bench_select;
 mod bench_sim;
+mod pmedian;
 mod reproduce;
 
 #[derive(Parser, Debug)]
@@ -22,7 +23,7 @@ enum Task {
     /// Reproduce the figures and numbers of the paper's Section 4 into target/reproduce/.
     Reproduce(reproduce::Args),
     /// Benchmark the selection solvers side by side (dedicated vs Clarabel).
-    BenchSelect(bench_select::Args),
+    BenchSelect(Box<bench_select::Args>),
     /// Benchmark exact affine flow against Runge-Kutta on hopper trajectories.
     BenchSim(bench_sim::Args),
     /// Benchmark adjoint gradients against forward simulation.
@@ -32,7 +33,7 @@ enum Task {
 fn main() -> anyhow::Result<()> {
     match Cli::parse().task {
         Task::Reproduce(a) => reproduce::run(a),
-        Task::BenchSelect(a) => bench_select::run(a),
+        Task::BenchSelect(a) => bench_select::run(*a),
         Task::BenchSim(a) => bench_sim::run(a),
         Task::BenchAdjoint(a) => bench_adjoint::run(a),
     }

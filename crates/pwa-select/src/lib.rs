@@ -31,7 +31,9 @@
 //! assert!(sel.lower_bound <= sel.integer_cost && sel.gap <= 1e-6);
 //! ```
 
+mod branch;
 mod bundle;
+mod colgen;
 mod integer;
 mod ipm;
 mod lp;
@@ -105,6 +107,16 @@ pub struct SelectConfig {
     /// Clarabel), for up to 2000 observations; with `T` observations the limit is this times
     /// `T / 2000` (rounded down, at least once). Default 1000; >= 1.
     pub max_cuts: usize,
+    /// Wall-clock seconds the branch-and-bound may spend after the LP to prove the integer
+    /// optimum when the LP's is fractional (default 5; finite, >= 0; 0 = no branch-and-bound,
+    /// then the status is [`SelectStatus::LpOptimal`] as before). At the limit it stops with its
+    /// best integer solution, the bound it proved and [`SelectStatus::IntegerLimit`]. The
+    /// default fits the PWA pipelines, whose selection takes well under a second at their usual
+    /// sizes: a few seconds prove the fractional instances measured in `docs/selection.md`,
+    /// without letting a hard one run unbounded. A run that hits it is not deterministic.
+    pub integer_time_limit: f64,
+    /// Maximum nodes of the branch-and-bound (default 100,000; >= 1): a deterministic limit.
+    pub max_nodes: usize,
 }
 
 impl Default for SelectConfig {
@@ -121,6 +133,8 @@ impl Default for SelectConfig {
             keep_per_observation: 8,
             restricted_solver: RestrictedSolver::CuttingPlane,
             max_cuts: 1000,
+            integer_time_limit: 5.0,
+            max_nodes: 100_000,
         }
     }
 }
@@ -159,6 +173,15 @@ impl SelectConfig {
         if self.max_cuts == 0 {
             return bad("max_cuts", "must be at least 1, got 0".into());
         }
+        if !(self.integer_time_limit.is_finite() && self.integer_time_limit >= 0.0) {
+            return bad(
+                "integer_time_limit",
+                format!("must be finite and >= 0, got {}", self.integer_time_limit),
+            );
+        }
+        if self.max_nodes == 0 {
+            return bad("max_nodes", "must be at least 1, got 0".into());
+        }
         if self.columns_per_iteration == 0 {
             return bad("columns_per_iteration", "must be at least 1, got 0".into());
         }
@@ -170,12 +193,17 @@ impl SelectConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[non_exhaustive]
 pub enum SelectStatus {
-    /// The integer solution is within the requested gap of the dual bound: it is optimal for the
-    /// LP and for k-median (with the outlier cost, if any).
+    /// The integer solution is proved optimal for k-median (with the outlier cost, if any) within
+    /// the requested gap: by the LP bound alone, or by the branch-and-bound.
     Optimal,
     /// The LP is solved within the requested gap, but its optimum is fractional and the integer
-    /// solution (rounding + local search) is further from the bound than requested.
+    /// solution (rounding + local search) is further from the bound than requested; the
+    /// branch-and-bound was not run (`integer_time_limit = 0`).
     LpOptimal,
+    /// The LP is solved within the requested gap, its optimum is fractional, and the
+    /// branch-and-bound stopped at its time or node limit before proving the integer solution
+    /// optimal: `integer_bound` is the bound it proved, `gap` the gap left.
+    IntegerLimit,
     /// The requested gap was not reached (iteration limit or solver accuracy); the certificate
     /// (integer cost, LP value, bound, gap) is still valid.
     GapNotReached,
@@ -195,7 +223,11 @@ pub struct Selection {
     pub lp_objective: f64,
     /// Dual lower bound on the LP (and so on every integer solution), from weak duality.
     pub lower_bound: f64,
-    /// Relative gap of the integer solution: `(integer_cost - lower_bound) / max(|integer_cost|, 1e-12)`.
+    /// Proved lower bound on every integer solution: the LP's `lower_bound`, raised by the
+    /// branch-and-bound (the least bound of its open nodes; `integer_cost` once all are pruned).
+    pub integer_bound: f64,
+    /// Relative gap of the integer solution:
+    /// `(integer_cost - integer_bound) / max(|integer_cost|, 1e-12)`.
     pub gap: f64,
     /// Relative gap of the LP: `(lp_objective - lower_bound) / max(|lp_objective|, 1e-12)`.
     pub lp_gap: f64,
@@ -211,6 +243,9 @@ pub struct Selection {
     pub passes: usize,
     /// Largest number of candidates in the restricted LP (dedicated) or `N` (exact).
     pub active_candidates: usize,
+    /// Nodes of the branch-and-bound whose LP was solved (0 when it did not run: the LP bound
+    /// proved the integer solution, or `integer_time_limit = 0`; the root counts as one).
+    pub nodes: usize,
     /// Wall-clock time in seconds.
     pub seconds: f64,
 }

@@ -22,7 +22,7 @@
 //! (`docs/selection.md`).
 
 /// Pivots between two re-inversions of the working-set matrix.
-const REFACTOR: usize = 50;
+const REFACTOR: usize = 200;
 
 /// Relative feasibility tolerance of a constraint (against the magnitudes of its terms).
 pub(crate) const FEAS_TOL: f64 = 1e-12;
@@ -221,19 +221,30 @@ impl Master {
         }
     }
 
-    /// Re-inverts `A_W` and recomputes `x` and `lam` from it.
+    /// Re-inverts `A_W` and recomputes `x` and `lam` from it. The bound rows (one nonzero
+    /// each) are eliminated first, so that they cause no fill-in: the dense work is over the
+    /// cuts and budget rows of `W` only (at large `s` most `y` of a vertex sit at a bound).
     fn refactor(&mut self) -> Result<(), MasterFailure> {
         let n = self.a + 1;
-        // A_W' row-major: its inverse is M' row-major.
+        let is_bound = |c: &Con| matches!(c, Con::Lower(_) | Con::Upper(_));
+        let perm: Vec<usize> = (0..n)
+            .filter(|&i| is_bound(&self.work[i]))
+            .chain((0..n).filter(|&i| !is_bound(&self.work[i])))
+            .collect();
+        // (A_W P)' row-major, P the permutation: its inverse's row q is row perm[q] of M'.
         let mut at = vec![0.0; n * n];
         let mut row = vec![0.0; n];
-        for (i, &c) in self.work.iter().enumerate() {
-            self.write_row(c, &mut row);
+        for (q, &i) in perm.iter().enumerate() {
+            self.write_row(self.work[i], &mut row);
             for (j, &r) in row.iter().enumerate() {
-                at[j * n + i] = r;
+                at[j * n + q] = r;
             }
         }
-        invert(&mut at, &mut self.mt, n)?;
+        let mut inv = vec![0.0; n * n];
+        invert(&mut at, &mut inv, n)?;
+        for (q, &i) in perm.iter().enumerate() {
+            self.mt[i * n..(i + 1) * n].copy_from_slice(&inv[q * n..(q + 1) * n]);
+        }
         let mut x = vec![0.0; n];
         for (i, &c) in self.work.iter().enumerate() {
             let b = self.rhs_of(c);
@@ -425,21 +436,22 @@ fn invert(m: &mut [f64], out: &mut [f64], n: usize) -> Result<(), MasterFailure>
         let inv = 1.0 / piv;
         m[c * n..(c + 1) * n].iter_mut().for_each(|x| *x *= inv);
         out[c * n..(c + 1) * n].iter_mut().for_each(|x| *x *= inv);
-        let (mrow, orow) = (
-            m[c * n..(c + 1) * n].to_vec(),
-            out[c * n..(c + 1) * n].to_vec(),
-        );
+        // The pivot row's nonzeros only (bound rows, eliminated first, are unit rows).
+        let nonzero = |row: &[f64]| -> Vec<(usize, f64)> {
+            row.iter()
+                .enumerate()
+                .filter(|(_, x)| **x != 0.0)
+                .map(|(j, &x)| (j, x))
+                .collect()
+        };
+        let mrow = nonzero(&m[c * n..(c + 1) * n]);
+        let orow = nonzero(&out[c * n..(c + 1) * n]);
         for i in (0..n).filter(|&i| i != c) {
             let f = m[i * n + c];
             if f != 0.0 {
-                m[i * n..(i + 1) * n]
-                    .iter_mut()
-                    .zip(&mrow)
-                    .for_each(|(x, r)| *x -= f * r);
-                out[i * n..(i + 1) * n]
-                    .iter_mut()
-                    .zip(&orow)
-                    .for_each(|(x, r)| *x -= f * r);
+                let (mi, oi) = (&mut m[i * n..(i + 1) * n], &mut out[i * n..(i + 1) * n]);
+                mrow.iter().for_each(|&(j, r)| mi[j] -= f * r);
+                orow.iter().for_each(|&(j, r)| oi[j] -= f * r);
             }
         }
     }

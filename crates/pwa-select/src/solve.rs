@@ -4,27 +4,18 @@ use std::time::Instant;
 
 use ndarray::ArrayView2;
 
+use crate::branch;
+use crate::colgen::{self, LpRun, Node, RoundCounts, rel};
 use crate::integer::{self, IntegerState};
-use crate::pruned::{ActiveOrder, Pruned};
+use crate::lp;
+use crate::pruned::Pruned;
 use crate::source::{self, Source};
 use crate::{
     LossOracle, RestrictedSolver, SelectConfig, SelectError, SelectStatus, Selection, SolverChoice,
 };
-use crate::{bundle, ipm, lp};
 
 /// Problems with `N * T` at most this are solved by the exact solver under [`SolverChoice::Auto`].
 const AUTO_EXACT_MAX_ENTRIES: usize = 5000;
-/// Observations using their slack are given more candidates at once when they are at least
-/// `1 / GROW_EAGER_FRACTION` of all (measured on the bench-select instances: eager growth cuts
-/// the rounds on fractional LPs, lazy growth keeps the warm start on integral ones).
-const GROW_EAGER_FRACTION: usize = 10;
-
-/// `SelectConfig::max_cuts` holds up to this many observations and grows in proportion beyond:
-/// the interior-point round that a stall hands over to costs in proportion to `T`, a cut mostly
-/// one small master LP. Measured on `bench-select` (outliers, no `rho`; see
-/// `docs/selection.md`): at `T = 8000` a round needs up to ~300 cuts, and the limit 200 cost
-/// 29 s against 5-6 s; at `T = 500` a longer limit only delays an unavoidable stall.
-const CUT_LIMIT_OBSERVATIONS: usize = 2000;
 
 /// Solves the selection program for a dense `N x T` loss matrix (any memory layout).
 ///
@@ -41,10 +32,6 @@ pub fn select_matrix_free(
     config: &SelectConfig,
 ) -> Result<Selection, SelectError> {
     solve(Source::Oracle(oracle), config)
-}
-
-fn rel(num: f64, den: f64) -> f64 {
-    (num / den.abs().max(1e-12)).max(0.0)
 }
 
 fn check_finite(src: &Source<'_>, passes: &mut usize) -> Result<(), SelectError> {
@@ -91,9 +78,15 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
         let bound = source::dual_bound(&src, &mut v, rho, s, &mut g, &mut scratch);
         passes += 1;
         let lp = (f64::INFINITY, bound);
+        let integer = Integer {
+            bound,
+            nodes: 0,
+            stop: None,
+        };
         return Ok(finish(
             st,
             lp,
+            &integer,
             false,
             "trivial (s >= N)",
             0,
@@ -116,9 +109,8 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
         st = integer::local_search(&src, st, s, rho, cfg.max_swap_passes, &mut passes);
     }
 
-    let mut g = vec![0.0; n];
-    let mut scratch = Vec::new();
-    let (lp_best, y_best, active, iterations, solver_name, fractional) = match choice {
+    let mut count = RoundCounts::default();
+    let (root, solver_name) = match choice {
         SolverChoice::Exact => {
             let mut rows = vec![0.0; n * t];
             for k in 0..n {
@@ -129,191 +121,39 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
             let sol = lp::solve_lp(&rows, n, t, s, rho, &pr)?;
             drop(rows);
             let mut v = sol.v;
-            let bound = source::dual_bound(&src, &mut v, rho, s, &mut g, &mut scratch);
+            let mut g = vec![0.0; n];
+            let bound = source::dual_bound(&src, &mut v, rho, s, &mut g, &mut Vec::new());
             passes += 1;
             let name = format!("exact (clarabel: {:?})", sol.status);
-            (
-                (sol.primal, bound),
-                sol.y,
-                (0..n).collect::<Vec<_>>(),
-                sol.iterations,
-                name,
-                sol.fractional,
-            )
-        }
-        _ => {
-            // Column generation over candidates, starting from the integer solution.
-            let mut active: Vec<usize> = st.selected.clone();
-            let mut in_active = vec![false; n];
-            active.iter().for_each(|&k| in_active[k] = true);
-            let mut rows = vec![0.0; active.len() * t];
-            for (i, &k) in active.iter().enumerate() {
-                src.fetch_row(k, &mut rows[i * t..(i + 1) * t]);
-            }
-            let mut best_primal = f64::INFINITY;
-            let mut best_bound = f64::NEG_INFINITY;
-            let mut best_y: Vec<f64> = Vec::new();
-            let mut best_frac = false;
-            let mut iterations = 0;
-            let mut max_active = active.len();
-            let mut last_status = None;
-            let mut count = RoundCounts::default();
-            let mut warm_cuts: Vec<Vec<f64>> = Vec::new();
-            let mut order: Vec<usize> = Vec::new();
-            let mut keep = vec![cfg.keep_per_observation.max(s + 1); t];
-            let mut sorted = ActiveOrder::new(&rows, active.len(), t);
-            let mut use_ipm = cfg.restricted_solver == RestrictedSolver::InteriorPoint;
-            let cut_limit = cfg
-                .max_cuts
-                .saturating_mul((t / CUT_LIMIT_OBSERVATIONS).max(1));
-            let mut last_gap = f64::INFINITY;
-            for _ in 0..cfg.max_iterations {
-                iterations += 1;
-                let a = active.len();
-                let mut warm = vec![0.0; a];
-                warm[..best_y.len()].copy_from_slice(&best_y);
-                let r_tol = restricted_tol(tol, last_gap);
-                let pr = Pruned::from_order(&rows, a, t, rho, &keep, &sorted);
-                let fast = match cfg.restricted_solver {
-                    _ if use_ipm => ipm::solve_restricted(&rows, a, t, s, rho, &pr, r_tol),
-                    RestrictedSolver::CuttingPlane => bundle::solve_restricted(
-                        &rows,
-                        a,
-                        t,
-                        s,
-                        rho,
-                        &pr,
-                        &warm,
-                        &mut warm_cuts,
-                        cut_limit,
-                        r_tol,
-                        true,
-                    )?,
-                    _ => None,
-                };
-                let sol = match fast {
-                    Some(sol) => {
-                        if use_ipm {
-                            count.ipm_rounds += 1;
-                            count.ipm_iterations += sol.iterations;
-                        } else {
-                            count.cuts += sol.iterations;
-                            count.master_fallbacks += sol.master_fallbacks;
-                        }
-                        sol
-                    }
-                    None => {
-                        // Cutting planes stalled: the interior point, for this round and the
-                        // rest (the instance is a hard one); then Clarabel.
-                        let ip = (!use_ipm
-                            && cfg.restricted_solver == RestrictedSolver::CuttingPlane)
-                            .then(|| {
-                                use_ipm = true;
-                                count.stalls += 1;
-                                ipm::solve_restricted(&rows, a, t, s, rho, &pr, r_tol)
-                            })
-                            .flatten();
-                        match ip {
-                            Some(sol) => {
-                                count.ipm_rounds += 1;
-                                count.ipm_iterations += sol.iterations;
-                                sol
-                            }
-                            None => {
-                                count.clarabel_rounds += 1;
-                                lp::solve_lp(&rows, a, t, s, rho, &pr)?
-                            }
-                        }
-                    }
-                };
-                last_status = Some(sol.status);
-                if sol.primal < best_primal {
-                    best_primal = sol.primal;
-                    best_y = sol.y.clone();
-                    best_frac = sol.fractional;
-                }
-                // Observations whose slack is in use at the restricted optimum (their kept
-                // candidates hold less than a unit of y) may need more candidates kept: grow those,
-                // and only those, before the next restricted LP.
-                // Grow them right away when they are many (an observation at a time would take
-                // a round each); otherwise only once no candidate prices out (growing changes
-                // the restricted LP, which costs the cutting planes their warm start).
-                let short = slack_users(&rows, t, rho, &sol.y, &keep, &sorted);
-                let grew =
-                    short.len() * GROW_EAGER_FRACTION >= t && grow_keep(&mut keep, &short, a);
-                let mut v = sol.v;
-                let bound = source::dual_bound(&src, &mut v, rho, s, &mut g, &mut scratch);
-                passes += 1;
-                best_bound = best_bound.max(bound);
-                let ub = best_primal.min(st.cost);
-                last_gap = rel(ub - best_bound, ub);
-                if last_gap <= tol {
-                    break;
-                }
-                // Price: candidates whose dual constraint sum_t (v_t - L_kt)_+ <= lam is violated,
-                // with lam the restricted dual's best: the s-th largest active gain (0 if |A| < s).
-                // Exactly the candidates that would lower the bound by entering its top s.
-                scratch.clear();
-                scratch.extend(active.iter().map(|&k| g[k]));
-                scratch.sort_by(|p, q| q.total_cmp(p));
-                let lam = scratch.get(s - 1).copied().unwrap_or(0.0).max(0.0);
-                let thr = lam + 1e-12 * lam.abs().max(1e-300);
-                order.clear();
-                order.extend((0..n).filter(|&k| !in_active[k] && g[k] > thr));
-                if order.is_empty() {
-                    // No candidate prices out: the gap left comes from the pruned observations
-                    // whose slack is in use, whose lists have just grown; or nothing is left.
-                    if grew || grow_keep(&mut keep, &short, a) {
-                        continue;
-                    }
-                    if r_tol > restricted_tol(tol, 0.0) {
-                        // The restricted LP was solved loosely: solve it tightly before giving up.
-                        last_gap = 0.0;
-                        continue;
-                    }
-                    break;
-                }
-                order.sort_by(|&p, &q| g[q].total_cmp(&g[p]).then(p.cmp(&q)));
-                order.truncate(cfg.columns_per_iteration);
-                for &k in order.iter() {
-                    in_active[k] = true;
-                    active.push(k);
-                    let old = rows.len();
-                    rows.resize(old + t, 0.0);
-                    src.fetch_row(k, &mut rows[old..]);
-                }
-                sorted.extend(&rows, active.len(), t);
-                max_active = max_active.max(active.len());
-            }
-            let mut y_full = vec![0.0; active.len()];
-            y_full[..best_y.len()].copy_from_slice(&best_y);
-            let last = last_status.expect("at least one iteration");
-            let kind = match cfg.restricted_solver {
-                RestrictedSolver::InteriorPoint => "interior-point",
-                RestrictedSolver::CuttingPlane => "cutting-plane",
-                _ => "clarabel",
+            let run = LpRun {
+                primal: sol.primal,
+                bound,
+                y: sol.y,
+                active: (0..n).collect(),
+                fractional: sol.fractional,
+                v,
+                gains: g,
+                iterations: sol.iterations,
             };
-            let name = format!(
-                "dedicated (column generation, {kind} restricted LP: {} cuts, {} master LPs \
-                 left to Clarabel, {} cutting-plane stalls, {} interior-point rounds of {} \
-                 iterations in all, {} Clarabel rounds, last {last:?})",
-                count.cuts,
-                count.master_fallbacks,
-                count.stalls,
-                count.ipm_rounds,
-                count.ipm_iterations,
-                count.clarabel_rounds
-            );
-            (
-                (best_primal, best_bound),
-                y_full,
-                active,
-                iterations,
-                name,
-                best_frac,
-            )
+            (run, Some(name))
+        }
+        // Column generation over candidates, starting from the integer solution.
+        _ => {
+            let run = colgen::solve_lp(
+                &src,
+                cfg,
+                &Node::root(n, s),
+                st.selected.clone(),
+                &[],
+                st.cost,
+                None,
+                &mut count,
+                &mut passes,
+            )?;
+            (run, None)
         }
     };
+    let (y_best, active) = (&root.y, &root.active);
 
     // Rounding: the s candidates of largest y, improved by swaps; keep the better solution.
     let mut idx: Vec<usize> = (0..active.len()).filter(|&i| y_best[i] > 1e-9).collect();
@@ -336,7 +176,7 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
     }
     // Tiny instances (e.g. a zero-cost solution) can miss a relative gap by rounding alone:
     // the trivial bound (every candidate open) is exact there.
-    let mut lp_best = lp_best;
+    let mut lp_best = (root.primal, root.bound);
     let ub = lp_best.0.min(st.cost);
     if rel(ub - lp_best.1, ub) > tol {
         lp_best.1 = lp_best.1.max(source::trivial_bound(&src, rho));
@@ -345,11 +185,54 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
     let active_len = if choice == SolverChoice::Exact {
         n
     } else {
-        active.len()
+        root.active.len()
+    };
+    let (iterations, fractional) = (root.iterations, root.fractional);
+    // Branch-and-bound when the LP bound does not prove the integer solution.
+    let mut integer = Integer {
+        bound: lp_best.1,
+        nodes: 0,
+        stop: None,
+    };
+    if rel(st.cost - lp_best.1, st.cost) > tol && cfg.integer_time_limit > 0.0 {
+        let out = branch::search(&src, cfg, root, lp_best.1, st, &mut count, &mut passes)?;
+        st = out.st;
+        integer = Integer {
+            bound: out.bound.max(lp_best.1),
+            nodes: out.nodes,
+            stop: Some(out.stop),
+        };
+    }
+    let kind = match cfg.restricted_solver {
+        RestrictedSolver::InteriorPoint => "interior-point",
+        RestrictedSolver::CuttingPlane => "cutting-plane",
+        _ => "clarabel",
+    };
+    let solver_name = solver_name.unwrap_or_else(|| {
+        format!(
+            "dedicated (column generation, {kind} restricted LP: {} cuts, {} master LPs left \
+             to Clarabel, {} cutting-plane stalls, {} interior-point rounds of {} iterations in \
+             all, {} Clarabel rounds)",
+            count.cuts,
+            count.master_fallbacks,
+            count.stalls,
+            count.ipm_rounds,
+            count.ipm_iterations,
+            count.clarabel_rounds
+        )
+    });
+    let solver_name = match integer.stop {
+        Some(stop) => format!(
+            "{solver_name}; branch-and-bound: {} nodes, {} column-generation rounds in all, \
+             {stop:?}",
+            integer.nodes, count.rounds
+        ),
+        None => solver_name,
     };
     Ok(finish(
         st,
         lp_best,
+        &integer,
         fractional,
         &solver_name,
         iterations,
@@ -360,75 +243,18 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
     ))
 }
 
-/// What the restricted LPs of column generation took, for the solver description.
-#[derive(Default)]
-struct RoundCounts {
-    /// Cuts of the cutting-plane rounds that converged.
-    cuts: usize,
-    /// Master LPs of converged cutting-plane rounds that the dual simplex left to Clarabel.
-    master_fallbacks: usize,
-    /// Cutting-plane rounds that stalled (after which the interior point takes over).
-    stalls: usize,
-    ipm_rounds: usize,
-    ipm_iterations: usize,
-    /// Rounds solved by Clarabel (the interior point failed, or `RestrictedSolver::Clarabel`).
-    clarabel_rounds: usize,
+/// What the branch-and-bound proved (or the LP bound, when it did not run).
+struct Integer {
+    bound: f64,
+    nodes: usize,
+    stop: Option<branch::Stop>,
 }
 
-/// Relative accuracy asked of the restricted LP: loose while the gap of column generation is
-/// wide (its duals only have to price candidates), a hundredth of the requested gap at the end
-/// (so that the last restricted optimum certifies it), never below what double precision gives.
-fn restricted_tol(tol: f64, gap: f64) -> f64 {
-    let tight = (1e-2 * tol).max(1e-10);
-    tight.max((1e-2 * gap).min(1e-4))
-}
-
-/// Observations whose kept candidates (their `keep[j]` cheapest active ones below `rho`) hold
-/// less than a unit of `y`: the pruned LP buys the rest from their slack, so it may be looser
-/// than the restricted LP there. If no observation uses its slack, the pruned optimum is
-/// feasible for the restricted LP at the same cost, hence optimal for it.
-fn slack_users(
-    rows: &[f64],
-    t: usize,
-    rho: Option<f64>,
-    y: &[f64],
-    keep: &[usize],
-    sorted: &ActiveOrder,
-) -> Vec<usize> {
-    let mut short = Vec::new();
-    for (j, &kj) in keep.iter().enumerate() {
-        // The first `kj` candidates below `rho`, and whether any is left out.
-        let mut held = 0.0;
-        let mut dropped = false;
-        for (i, &k) in sorted.of(j).iter().enumerate() {
-            if rho.is_some_and(|r| rows[k as usize * t + j] >= r) {
-                break;
-            }
-            if i == kj {
-                dropped = true;
-                break;
-            }
-            held += y[k as usize];
-        }
-        if dropped && held < 1.0 - 1e-9 {
-            short.push(j);
-        }
-    }
-    short
-}
-
-/// Doubles `keep[j]` (up to `a`) for the observations `short` ([`slack_users`]); whether there
-/// were any.
-fn grow_keep(keep: &mut [usize], short: &[usize], a: usize) -> bool {
-    for &j in short {
-        keep[j] = (2 * keep[j]).min(a);
-    }
-    !short.is_empty()
-}
-
+#[allow(clippy::too_many_arguments)]
 fn finish(
     st: IntegerState,
     (lp_primal, bound): (f64, f64),
+    integer: &Integer,
     fractional: bool,
     solver: &str,
     iterations: usize,
@@ -446,14 +272,17 @@ fn finish(
     } else {
         bound
     };
-    let gap = rel(integer_cost - lower_bound, integer_cost);
+    let integer_bound = integer.bound.max(lower_bound).min(integer_cost);
+    let gap = rel(integer_cost - integer_bound, integer_cost);
     let lp_gap = rel(lp_objective - lower_bound, lp_objective);
     let status = if gap <= tol {
         SelectStatus::Optimal
-    } else if lp_gap <= tol {
-        SelectStatus::LpOptimal
-    } else {
+    } else if lp_gap > tol {
         SelectStatus::GapNotReached
+    } else if integer.stop.is_some() {
+        SelectStatus::IntegerLimit
+    } else {
+        SelectStatus::LpOptimal
     };
     Selection {
         assignment: st.assignment(),
@@ -461,6 +290,7 @@ fn finish(
         integer_cost,
         lp_objective,
         lower_bound,
+        integer_bound,
         gap,
         lp_gap,
         lp_fractional: fractional && lp_objective < integer_cost,
@@ -469,6 +299,7 @@ fn finish(
         iterations,
         passes,
         active_candidates: active,
+        nodes: integer.nodes,
         seconds: start.elapsed().as_secs_f64(),
     }
 }

@@ -111,12 +111,15 @@ fn check(loss: ArrayView2<'_, f64>, sel: &Selection, s: usize, rho: Option<f64>,
         sel.lp_objective <= sel.integer_cost + 1e-12 * scale,
         "{sel:?}"
     );
-    let gap = (sel.integer_cost - sel.lower_bound) / sel.integer_cost.abs().max(1e-12);
+    // The integer bound: at least the LP's, at most the integer cost.
+    assert!(sel.integer_bound >= sel.lower_bound, "{sel:?}");
+    assert!(sel.integer_bound <= sel.integer_cost, "{sel:?}");
+    let gap = (sel.integer_cost - sel.integer_bound) / sel.integer_cost.abs().max(1e-12);
     assert!((gap.max(0.0) - sel.gap).abs() <= 1e-12);
     assert!(sel.lp_gap <= tol, "LP not certified: {sel:?}");
     match sel.status {
         SelectStatus::Optimal => assert!(sel.gap <= tol),
-        SelectStatus::LpOptimal => assert!(sel.gap > tol),
+        SelectStatus::LpOptimal | SelectStatus::IntegerLimit => assert!(sel.gap > tol),
         s => panic!("unexpected status {s:?}"),
     }
 }
@@ -367,12 +370,25 @@ fn a_fractional_instance_is_certified_against_the_integer_cost() {
     let loss = Array2::from_shape_fn((7, 9), |(i, j)| rows[i][j]);
     assert_eq!(brute_force(loss.view(), 2, None), 2.0);
     for solver in [SolverChoice::Exact, SolverChoice::Dedicated] {
-        let sel = select(loss.view(), &cfg(2, None, solver)).unwrap();
+        // Without the branch-and-bound: the LP bound alone, which does not prove the optimum.
+        let mut c = cfg(2, None, solver);
+        c.integer_time_limit = 0.0;
+        let sel = select(loss.view(), &c).unwrap();
         check(loss.view(), &sel, 2, None, 1e-6);
         assert!(sel.lp_fractional);
         assert_eq!(sel.status, SelectStatus::LpOptimal);
+        assert_eq!(sel.nodes, 0);
         assert_eq!(sel.integer_cost, 2.0);
+        assert_eq!(sel.integer_bound, sel.lower_bound);
         assert!((sel.lp_objective - 4.0 / 3.0).abs() <= 1e-6);
+        // With it (the default): the optimum 2 is proved.
+        let sel = select(loss.view(), &cfg(2, None, solver)).unwrap();
+        check(loss.view(), &sel, 2, None, 1e-6);
+        assert_eq!(sel.status, SelectStatus::Optimal);
+        assert!(sel.nodes >= 1);
+        assert_eq!(sel.integer_cost, 2.0);
+        assert!(sel.integer_bound >= 2.0 - 2e-6);
+        assert!((sel.lower_bound - 4.0 / 3.0).abs() <= 1e-6);
     }
 }
 
