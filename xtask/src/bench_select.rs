@@ -102,6 +102,10 @@ pub struct Args {
     /// p-median: neighbours k of each vertex in the random geometric graph.
     #[arg(long, default_value_t = 5)]
     pm_neighbours: usize,
+    /// Seconds the branch-and-bound may take after the LP (`SelectConfig::integer_time_limit`;
+    /// 0 = LP only).
+    #[arg(long, default_value_t = SelectConfig::default().integer_time_limit)]
+    integer_time_limit: f64,
     /// Also solve the full LP by HiGHS' single-threaded dual simplex through
     /// `scripts/highs_select.py` (needs `python3` with `highspy`), side by side.
     #[arg(long)]
@@ -433,6 +437,7 @@ fn config(args: &Args, s: usize, restricted: RestrictedSolver) -> SelectConfig {
     cfg.columns_per_iteration = args.columns;
     cfg.restricted_solver = restricted;
     cfg.max_cuts = args.max_cuts;
+    cfg.integer_time_limit = args.integer_time_limit;
     cfg.solver = SolverChoice::Dedicated;
     cfg
 }
@@ -487,8 +492,10 @@ fn run_pmedian(args: &Args, restricted: RestrictedSolver) -> anyhow::Result<()> 
         .map(|k| pmedian::Kind::parse(k))
         .collect::<anyhow::Result<Vec<_>>>()?;
     println!(
-        "bench-select p-median: gap = {:e}, graph neighbours = {}, threads = {}, HiGHS: {}",
+        "bench-select p-median: gap = {:e}, integer time limit = {} s, graph neighbours = {}, \
+         threads = {}, HiGHS: {}",
         args.gap,
+        args.integer_time_limit,
         args.pm_neighbours,
         rayon::current_num_threads(),
         if args.highs {

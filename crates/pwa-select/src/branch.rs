@@ -325,3 +325,52 @@ pub(crate) fn search(
         stop,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use rand::{Rng, SeedableRng};
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Reduced-cost fixing is sound: for any dual point `v` and any cutoff, every integer
+        /// solution (at most `s` candidates) that contains a candidate fixed out, or misses one
+        /// fixed in, costs at least the cutoff (brute force over all subsets).
+        #[test]
+        fn reduced_cost_fixing_is_sound(seed in 0u64..1_000_000, n in 2usize..8, t in 1usize..10,
+                                        s in 1usize..4, margin in 0.0f64..2.0) {
+            let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let s = s.min(n);
+            let loss: Vec<f64> = (0..n * t).map(|_| [0.0, 1.0, 4.0][r.random_range(0..3)]).collect();
+            let v: Vec<f64> = (0..t).map(|_| r.random_range(0.0..5.0)).collect();
+            let g: Vec<f64> = (0..n)
+                .map(|k| (0..t).map(|j| (v[j] - loss[k * t + j]).max(0.0)).sum())
+                .collect();
+            let mut sorted = g.clone();
+            sorted.sort_by(|a, b| b.total_cmp(a));
+            let q = v.iter().sum::<f64>() - sorted[..s].iter().sum::<f64>();
+            let cut = q + margin;
+            let node = Node::root(n, s);
+            let (zeros, ones) = reduced_cost_fixing(&node, &g, q, cut);
+            let cost = |set: &[usize]| -> f64 {
+                (0..t)
+                    .map(|j| set.iter().map(|&k| loss[k * t + j]).fold(f64::INFINITY, f64::min))
+                    .sum()
+            };
+            for mask in 1u32..(1 << n) {
+                let set: Vec<usize> = (0..n).filter(|&k| mask & (1 << k) != 0).collect();
+                if set.len() > s {
+                    continue;
+                }
+                let c = cost(&set);
+                // Weak duality first (the premise of the fixing).
+                prop_assert!(c >= q - 1e-9);
+                if set.iter().any(|k| zeros.contains(k)) || ones.iter().any(|k| !set.contains(k)) {
+                    prop_assert!(c >= cut - 1e-9, "set {set:?} costs {c} < cut {cut}");
+                }
+            }
+        }
+    }
+}

@@ -15,10 +15,10 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, SolverStatus, SupportedConeT};
 use rayon::prelude::*;
 
-use crate::SelectError;
 use crate::lp::{LpSolution, primal_value, repair, repair_near, run_clarabel};
 use crate::master::{FEAS_TOL, Master};
 use crate::pruned::Pruned;
+use crate::{LpSolverError, SelectError};
 
 /// Observations per block of an evaluation (fixed: results do not depend on the number of
 /// threads).
@@ -170,7 +170,10 @@ fn master_clarabel(
         .tol_gap_rel(1e-12)
         .tol_feas(1e-12)
         .build()
-        .map_err(|e| SelectError::Solver(format!("master settings: {e}")))?;
+        .map_err(|source| LpSolverError::Settings {
+            what: "master LP",
+            source,
+        })?;
     let sol = run_clarabel(&pmat, &q, &amat, &b, &cones, settings, "master LP")?;
     let mu: Vec<f64> = sol.z[..m].iter().map(|&z| z.max(0.0)).collect();
     Ok((sol.x[..a].to_vec(), sol.x[a], mu, sol.z[m].max(0.0)))

@@ -34,6 +34,7 @@
 mod branch;
 mod bundle;
 mod colgen;
+mod generate;
 mod integer;
 mod ipm;
 mod lp;
@@ -44,6 +45,9 @@ mod source;
 
 use serde::{Deserialize, Serialize};
 
+pub use generate::{
+    CandidateGenerator, GeneratedSelection, GenerationRequest, select_with_generator,
+};
 pub use solve::{select, select_matrix_free};
 
 /// Which solver [`select`] uses.
@@ -304,5 +308,38 @@ pub enum SelectError {
     },
     /// The LP solver failed.
     #[error("LP solver failed: {0}")]
-    Solver(String),
+    Solver(#[from] LpSolverError),
+}
+
+/// Why Clarabel, the LP solver of the exact solver and of the dedicated solver's last fallbacks,
+/// failed; `what` names the LP (e.g. `"Clarabel"` for a selection LP, `"master LP"`).
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LpSolverError {
+    /// Its settings were rejected (a bug of this crate: they are fixed).
+    #[error("{what}: settings rejected: {source}")]
+    Settings {
+        /// Which LP.
+        what: &'static str,
+        /// Clarabel's error.
+        #[source]
+        source: clarabel::solver::DefaultSettingsBuilderError,
+    },
+    /// The problem data were rejected at setup.
+    #[error("{what}: setup failed: {source}")]
+    Setup {
+        /// Which LP.
+        what: &'static str,
+        /// Clarabel's error.
+        #[source]
+        source: clarabel::solver::SolverError,
+    },
+    /// It ended without a usable solution (infeasible, numerical error, ...).
+    #[error("{what} ended with status {status}")]
+    Status {
+        /// Which LP.
+        what: &'static str,
+        /// Clarabel's final status, e.g. `NumericalError`.
+        status: String,
+    },
 }

@@ -6,8 +6,8 @@ use clarabel::solver::{
     SolverStatus, SupportedConeT,
 };
 
-use crate::SelectError;
 use crate::pruned::Pruned;
+use crate::{LpSolverError, SelectError};
 
 /// Runs Clarabel on `min q'x s.t. A x + s = b, s in cones` (`P = 0`) and returns its solution;
 /// an error naming `what` unless it ended solved, almost solved, or at an iteration or progress
@@ -19,10 +19,10 @@ pub(crate) fn run_clarabel(
     b: &[f64],
     cones: &[SupportedConeT<f64>],
     settings: DefaultSettings<f64>,
-    what: &str,
+    what: &'static str,
 ) -> Result<DefaultSolution<f64>, SelectError> {
     let mut solver = DefaultSolver::new(pmat, q, amat, b, cones, settings)
-        .map_err(|e| SelectError::Solver(format!("{what} setup: {e}")))?;
+        .map_err(|source| LpSolverError::Setup { what, source })?;
     solver.solve();
     let status = solver.solution.status;
     if !matches!(
@@ -32,9 +32,11 @@ pub(crate) fn run_clarabel(
             | SolverStatus::MaxIterations
             | SolverStatus::InsufficientProgress
     ) {
-        return Err(SelectError::Solver(format!(
-            "{what} ended with status {status:?}"
-        )));
+        return Err(LpSolverError::Status {
+            what,
+            status: format!("{status:?}"),
+        }
+        .into());
     }
     Ok(solver.solution)
 }
@@ -141,7 +143,10 @@ pub(crate) fn solve_lp(
         .verbose(false)
         .max_iter(500)
         .build()
-        .map_err(|e| SelectError::Solver(format!("settings: {e}")))?;
+        .map_err(|source| LpSolverError::Settings {
+            what: "Clarabel",
+            source,
+        })?;
     let sol = run_clarabel(&pmat, &q, &amat, &b, &cones, settings, "Clarabel")?;
     let status = sol.status;
     let v: Vec<f64> = sol.z[..t].iter().map(|&z| -z).collect();

@@ -58,6 +58,15 @@ fn check_finite(src: &Source<'_>, passes: &mut usize) -> Result<(), SelectError>
 }
 
 fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> {
+    solve_with_dual(src, cfg).map(|(sel, _)| sel)
+}
+
+/// [`solve`], also returning the dual point of the LP's bound (capped at `rho`), for the
+/// candidate generation of `generate.rs`.
+pub(crate) fn solve_with_dual(
+    src: Source<'_>,
+    cfg: &SelectConfig,
+) -> Result<(Selection, Vec<f64>), SelectError> {
     let start = Instant::now();
     cfg.validate()?;
     let (n, t) = (src.n(), src.t());
@@ -83,7 +92,7 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
             nodes: 0,
             stop: None,
         };
-        return Ok(finish(
+        let sel = finish(
             st,
             lp,
             &integer,
@@ -94,7 +103,8 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
             n,
             tol,
             start,
-        ));
+        );
+        return Ok((sel, v));
     }
 
     let choice = match cfg.solver {
@@ -188,6 +198,7 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
         root.active.len()
     };
     let (iterations, fractional) = (root.iterations, root.fractional);
+    let dual = root.v.clone();
     // Branch-and-bound when the LP bound does not prove the integer solution.
     let mut integer = Integer {
         bound: lp_best.1,
@@ -229,7 +240,7 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
         ),
         None => solver_name,
     };
-    Ok(finish(
+    let sel = finish(
         st,
         lp_best,
         &integer,
@@ -240,7 +251,8 @@ fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> 
         active_len,
         tol,
         start,
-    ))
+    );
+    Ok((sel, dual))
 }
 
 /// What the branch-and-bound proved (or the LP bound, when it did not run).

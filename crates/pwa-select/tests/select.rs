@@ -4,8 +4,8 @@
 use ndarray::{Array2, ArrayView2, ShapeBuilder};
 use proptest::prelude::*;
 use pwa_select::{
-    LossOracle, RestrictedSolver, SelectConfig, SelectError, SelectStatus, Selection, SolverChoice,
-    select, select_matrix_free,
+    CandidateGenerator, GenerationRequest, LossOracle, RestrictedSolver, SelectConfig, SelectError,
+    SelectStatus, Selection, SolverChoice, select, select_matrix_free, select_with_generator,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -116,7 +116,11 @@ fn check(loss: ArrayView2<'_, f64>, sel: &Selection, s: usize, rho: Option<f64>,
     assert!(sel.integer_bound <= sel.integer_cost, "{sel:?}");
     let gap = (sel.integer_cost - sel.integer_bound) / sel.integer_cost.abs().max(1e-12);
     assert!((gap.max(0.0) - sel.gap).abs() <= 1e-12);
-    assert!(sel.lp_gap <= tol, "LP not certified: {sel:?}");
+    // (An LP value at zero is certified absolutely: its relative gap is rounding over 1e-12.)
+    assert!(
+        sel.lp_gap <= tol || sel.lp_objective - sel.lower_bound <= 1e-12 * scale,
+        "LP not certified: {sel:?}"
+    );
     match sel.status {
         SelectStatus::Optimal => assert!(sel.gap <= tol),
         SelectStatus::LpOptimal | SelectStatus::IntegerLimit => assert!(sel.gap > tol),
@@ -161,6 +165,46 @@ proptest! {
         for sel in [&ex, &de] {
             prop_assert!(sel.integer_cost >= opt - 1e-9 * opt.abs().max(1.0));
             prop_assert!(sel.lower_bound <= opt + 1e-9 * opt.abs().max(1.0));
+            prop_assert!(sel.integer_bound <= opt + 1e-9 * opt.abs().max(1.0));
+            // The default time limit is far above what these need: every one is proved.
+            prop_assert_eq!(sel.status, SelectStatus::Optimal);
+            prop_assert!(sel.integer_cost <= opt + tol * opt.abs().max(1e-12) + 1e-12);
+        }
+    }
+
+    /// The branch-and-bound on instances whose LP optimum is often fractional ({0, 1, 4}
+    /// losses, and p-median-like distances): it finds and proves the brute-force optimum
+    /// (within the requested gap), its bound never exceeds it, and it agrees whichever solver
+    /// gives the root LP.
+    #[test]
+    fn branch_and_bound_proves_the_brute_force_optimum(seed in 0u64..1_000_000, family in 0u8..2,
+                                                       n in 4usize..11, t in 4usize..30,
+                                                       s in 2usize..5, with_rho in any::<bool>(),
+                                                       exact_root in any::<bool>()) {
+        let loss = if family == 0 {
+            instance(seed, 2, n, t)
+        } else {
+            // Points on a line, candidates among them: |x_k - x_t|.
+            let mut r = ChaCha8Rng::seed_from_u64(seed);
+            let xs: Vec<f64> = (0..t.max(n)).map(|_| r.random_range(0.0..10.0)).collect();
+            Array2::from_shape_fn((n, t), |(k, j)| (xs[k] - xs[j]).abs())
+        };
+        let s = s.min(n - 1);
+        let rho = with_rho.then_some(2.5);
+        let tol = 1e-6;
+        let mut c = cfg(s, rho, if exact_root { SolverChoice::Exact } else { SolverChoice::Dedicated });
+        c.gap_tolerance = tol;
+        let sel = select(loss.view(), &c).unwrap();
+        check(loss.view(), &sel, s, rho, tol);
+        let opt = brute_force(loss.view(), s, rho);
+        let scale = opt.abs().max(1.0);
+        prop_assert_eq!(sel.status, SelectStatus::Optimal, "{:?}", sel);
+        prop_assert!(sel.integer_cost <= opt + tol * opt.abs() + 1e-12 * scale, "{} > {opt}", sel.integer_cost);
+        prop_assert!(sel.integer_bound <= opt + 1e-9 * scale, "bound {} > {opt}", sel.integer_bound);
+        prop_assert!((cost_of(loss.view(), &sel.selected, rho) - sel.integer_cost).abs() <= 1e-9 * scale);
+        if sel.lower_bound < opt - 1e-6 * scale {
+            // The LP bound alone does not prove it: the branch-and-bound ran.
+            prop_assert!(sel.nodes >= 1);
         }
     }
 
@@ -389,6 +433,184 @@ fn a_fractional_instance_is_certified_against_the_integer_cost() {
         assert_eq!(sel.integer_cost, 2.0);
         assert!(sel.integer_bound >= 2.0 - 2e-6);
         assert!((sel.lower_bound - 4.0 / 3.0).abs() <= 1e-6);
+    }
+}
+
+/// Over many small {0, 1, 4} instances, a good share has a fractional LP whose bound does not
+/// prove the integer optimum; the branch-and-bound proves every one (brute force agrees).
+#[test]
+fn branch_and_bound_closes_fractional_gaps() {
+    let (mut fractional, mut total) = (0, 0);
+    for seed in 0..60 {
+        let (n, t, s) = (
+            7 + seed as usize % 4,
+            12 + seed as usize % 9,
+            2 + seed as usize % 3,
+        );
+        let loss = instance(1000 + seed, 2, n, t);
+        let sel = select(loss.view(), &cfg(s, None, SolverChoice::Dedicated)).unwrap();
+        check(loss.view(), &sel, s, None, 1e-6);
+        let opt = brute_force(loss.view(), s, None);
+        assert_eq!(sel.status, SelectStatus::Optimal, "seed {seed}: {sel:?}");
+        assert!(
+            (sel.integer_cost - opt).abs() <= 1e-6 * opt.max(1.0),
+            "seed {seed}"
+        );
+        total += 1;
+        if sel.lower_bound < opt - 1e-6 * opt.max(1.0) {
+            fractional += 1;
+            assert!(sel.nodes >= 1);
+        }
+    }
+    assert!(
+        fractional >= 5,
+        "only {fractional} of {total} instances needed branching"
+    );
+}
+
+/// A hard instance stopped by its limits reports its incumbent, the bound it proved and a
+/// not-proved status; the incumbent and bound are still valid (brute force).
+#[test]
+fn integer_limits_give_an_honest_status() {
+    // The first {0, 1, 4} instance (12 candidates, 30 observations, s = 4) whose proof takes
+    // at least three nodes.
+    let s = 4;
+    let (loss, full) = (0..500)
+        .find_map(|seed| {
+            let loss = instance(seed, 2, 12, 30);
+            let full = select(loss.view(), &cfg(s, None, SolverChoice::Dedicated)).unwrap();
+            (full.nodes >= 3).then_some((loss, full))
+        })
+        .expect("an instance that needs branching");
+    let opt = brute_force(loss.view(), s, None);
+    // Without limits: proved.
+    assert_eq!(full.status, SelectStatus::Optimal);
+    assert!((full.integer_cost - opt).abs() <= 1e-6 * opt);
+    // A time limit too small for any node, and a limit of one node.
+    let mut tiny = cfg(s, None, SolverChoice::Dedicated);
+    tiny.integer_time_limit = 1e-12;
+    let mut one = cfg(s, None, SolverChoice::Dedicated);
+    one.max_nodes = 1;
+    for c in [tiny, one] {
+        let sel = select(loss.view(), &c).unwrap();
+        check(loss.view(), &sel, s, None, 1e-6);
+        assert_eq!(sel.status, SelectStatus::IntegerLimit, "{sel:?}");
+        assert!(sel.nodes <= 1);
+        assert!(sel.gap > 1e-6);
+        assert!(sel.integer_cost >= opt - 1e-12);
+        assert!(sel.integer_bound <= opt + 1e-12 && sel.integer_bound >= sel.lower_bound);
+        assert!(sel.solver.contains("Limit"), "{}", sel.solver);
+    }
+    // Invalid limits are named.
+    for (c, name) in [
+        (
+            SelectConfig {
+                integer_time_limit: f64::NAN,
+                ..SelectConfig::new(2)
+            },
+            "integer_time_limit",
+        ),
+        (
+            SelectConfig {
+                max_nodes: 0,
+                ..SelectConfig::new(2)
+            },
+            "max_nodes",
+        ),
+    ] {
+        let e = select(loss.view(), &c).unwrap_err();
+        assert!(
+            matches!(e, SelectError::InvalidConfig { parameter, .. } if parameter == name),
+            "{e}"
+        );
+    }
+}
+
+/// A generator over a fixed family of candidates (rows of a matrix), returning those of largest
+/// gain above the threshold; it prices the whole family for the certificate when `certify`.
+struct FamilyGenerator {
+    rows: Array2<f64>,
+    given: Vec<bool>,
+    certify: bool,
+}
+
+impl FamilyGenerator {
+    fn gain(&self, k: usize, v: &[f64]) -> f64 {
+        self.rows
+            .row(k)
+            .iter()
+            .zip(v)
+            .map(|(l, v)| (v - l).max(0.0))
+            .sum()
+    }
+}
+
+impl CandidateGenerator for FamilyGenerator {
+    fn generate(&mut self, req: &GenerationRequest<'_>, out: &mut Vec<f64>) -> usize {
+        let mut order: Vec<(f64, usize)> = (0..self.rows.nrows())
+            .filter(|&k| !self.given[k])
+            .map(|k| (self.gain(k, req.duals), k))
+            .filter(|&(g, _)| g > req.threshold + 1e-12 * req.threshold.abs())
+            .collect();
+        order.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        order.truncate(req.max_new);
+        for &(_, k) in &order {
+            self.given[k] = true;
+            out.extend(self.rows.row(k).iter());
+        }
+        order.len()
+    }
+
+    fn omitted_gain_bound(&mut self, duals: &[f64]) -> Option<f64> {
+        self.certify.then(|| {
+            (0..self.rows.nrows())
+                .filter(|&k| !self.given[k])
+                .map(|k| self.gain(k, duals))
+                .fold(0.0, f64::max)
+        })
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// Starting from a few rows of a matrix, with the rest generated on demand: the LP value is
+    /// the full LP's (Clarabel on every row), the bound certifies it over the omitted rows too,
+    /// and the selection's indices map to the right rows.
+    #[test]
+    fn generated_candidates_reach_the_full_lp(seed in 0u64..1_000_000, family in 0u8..3,
+                                              n in 6usize..16, t in 5usize..30, s in 1usize..4,
+                                              first in 1usize..4, per_round in 1usize..4,
+                                              with_rho in any::<bool>()) {
+        let full = instance(seed, family, n, t);
+        let rho = with_rho.then_some(3.0);
+        let first = first.min(n);
+        let rows_of = |r: std::ops::Range<usize>| full.select(ndarray::Axis(0), &r.collect::<Vec<_>>());
+        let (head, tail) = (rows_of(0..first), rows_of(first..n));
+        let mut c = cfg(s, rho, SolverChoice::Dedicated);
+        c.gap_tolerance = 1e-7;
+        let reference = select(full.view(), &cfg(s, rho, SolverChoice::Exact)).unwrap();
+        let mut generator = FamilyGenerator {
+            rows: tail,
+            given: vec![false; n - first],
+            certify: true,
+        };
+        let out = select_with_generator(head.view(), &mut generator, &c, per_round, 1000).unwrap();
+        let scale = reference.lp_objective.abs().max(1e-3);
+        prop_assert!(out.bound_covers_omitted);
+        prop_assert!((out.selection.lp_objective - reference.lp_objective).abs() <= 1e-6 * scale,
+            "generated {} full {}", out.selection.lp_objective, reference.lp_objective);
+        prop_assert!(out.selection.lower_bound <= reference.lp_objective + 1e-9 * scale);
+        prop_assert!(out.generated.nrows() <= n - first);
+        // Indices N.. are the generated rows, in order.
+        let mut combined = head.clone();
+        combined.append(ndarray::Axis(0), out.generated.view()).unwrap();
+        check(combined.view(), &out.selection, s, rho, 1e-7);
+        // A generator that cannot price what it did not make: no claim about the omitted.
+        generator.given.iter_mut().for_each(|g| *g = false);
+        generator.certify = false;
+        let out = select_with_generator(head.view(), &mut generator, &c, per_round, 1000).unwrap();
+        prop_assert!(!out.bound_covers_omitted);
     }
 }
 

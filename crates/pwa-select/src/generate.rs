@@ -1,0 +1,161 @@
+//! Candidates generated on demand: the caller's [`CandidateGenerator`] is asked, with the LP's
+//! dual point, for new candidates whose reduced cost is negative, and is asked to certify the
+//! ones it never made (see `docs/selection.md`).
+//!
+//! The LP over the candidates given so far is solved ([`crate::select`] with the
+//! branch-and-bound off); its dual point `v` prices any candidate `k` by its gain
+//! `g_k = sum_t (v_t - L_kt)_+`, and `k` would lower the bound iff `g_k > lam`, the `s`-th
+//! largest gain among the candidates present (its reduced cost `lam - g_k` is negative). The
+//! generator returns such candidates' loss rows; they are added and the LP solved again, until
+//! it returns none. The bound `sum_t v_t - (sum of the s largest gains)` is then valid for the
+//! LP over every candidate the generator could make if it certifies that each of those has
+//! `g_k <= lam` ([`CandidateGenerator::omitted_gain_bound`]); the final selection (with the
+//! branch-and-bound, over the candidates present) is reported with that certificate.
+
+use ndarray::{Array2, ArrayView2};
+
+use crate::solve::solve_with_dual;
+use crate::source::{self, Source};
+use crate::{SelectConfig, SelectError, Selection};
+
+/// What a [`CandidateGenerator`] is asked for.
+#[derive(Debug)]
+#[non_exhaustive]
+pub struct GenerationRequest<'a> {
+    /// The LP's dual point `v_t` (capped at the outlier cost), one per observation.
+    pub duals: &'a [f64],
+    /// A new candidate enters iff its gain `sum_t max(0, v_t - L_kt)` exceeds this (its reduced
+    /// cost is then negative).
+    pub threshold: f64,
+    /// Per observation, its loss under the current integer selection (capped at the outlier
+    /// cost): where it is served worst, a local fit is most likely to help.
+    pub served_cost: &'a [f64],
+    /// At most this many new rows are wanted.
+    pub max_new: usize,
+}
+
+/// A source of new candidates for [`select_with_generator`] (implemented by the caller, e.g. a
+/// local fit around the observations served worst).
+pub trait CandidateGenerator {
+    /// Appends the loss rows (each `T` long) of at most `request.max_new` new candidates to
+    /// `out`, preferably ones whose gain exceeds `request.threshold` (others are priced and
+    /// ignored); returns how many rows were appended. Returning 0 ends the generation.
+    fn generate(&mut self, request: &GenerationRequest<'_>, out: &mut Vec<f64>) -> usize;
+
+    /// An upper bound on the gain `sum_t max(0, v_t - L_kt)` of every candidate this generator
+    /// could still return, for the dual point `duals`; `None` if it cannot say (then the
+    /// certificate covers only the candidates present). A generator that enumerates a finite
+    /// family can price all of it here.
+    fn omitted_gain_bound(&mut self, duals: &[f64]) -> Option<f64>;
+}
+
+/// The answer of [`select_with_generator`].
+#[derive(Clone, Debug)]
+#[non_exhaustive]
+pub struct GeneratedSelection {
+    /// The selection over the `N + generated` candidates: indices `N..` are the generated ones,
+    /// in the order returned.
+    pub selection: Selection,
+    /// The generated candidates' loss rows (`generated x T`).
+    pub generated: Array2<f64>,
+    /// Calls of [`CandidateGenerator::generate`].
+    pub rounds: usize,
+    /// Whether the generator certified that no candidate it did not return would enter: then
+    /// `selection.lower_bound` bounds the LP over every candidate it could make (and every
+    /// integer solution among them); otherwise only over the candidates present.
+    pub bound_covers_omitted: bool,
+}
+
+/// Solves the selection program over the `N x T` matrix `initial` plus the candidates that
+/// `generator` makes on demand (at most `max_rounds` calls, each for at most `per_round`
+/// rows). Errors as [`crate::select`]; a non-finite generated loss is reported as
+/// [`SelectError::NonFiniteLoss`] of the combined matrix (rows `N..`). Rows beyond the count
+/// returned are ignored, and fewer than `count * T` values end the generation.
+pub fn select_with_generator(
+    initial: ArrayView2<'_, f64>,
+    generator: &mut dyn CandidateGenerator,
+    config: &SelectConfig,
+    per_round: usize,
+    max_rounds: usize,
+) -> Result<GeneratedSelection, SelectError> {
+    config.validate()?;
+    let (n0, t) = initial.dim();
+    let mut all: Vec<f64> = initial.iter().copied().collect();
+    let mut lp_only = config.clone();
+    lp_only.integer_time_limit = 0.0;
+    let mut rounds = 0;
+    let mut buf = Vec::new();
+    loop {
+        let n = all.len() / t.max(1);
+        let view = ArrayView2::from_shape((n, t), &all).expect("rows of length T");
+        let (sel, v) = solve_with_dual(Source::Dense(view), &lp_only)?;
+        if rounds >= max_rounds || per_round == 0 {
+            break;
+        }
+        let (threshold, served, _) = pricing(view, &sel, &v, config);
+        buf.clear();
+        rounds += 1;
+        let request = GenerationRequest {
+            duals: &v,
+            threshold,
+            served_cost: &served,
+            max_new: per_round,
+        };
+        let added = generator.generate(&request, &mut buf).min(per_round);
+        if added == 0 || buf.len() < added * t {
+            break;
+        }
+        all.extend_from_slice(&buf[..added * t]);
+    }
+    let n = all.len() / t.max(1);
+    let view = ArrayView2::from_shape((n, t), &all).expect("rows of length T");
+    let (selection, v) = solve_with_dual(Source::Dense(view), config)?;
+    let (threshold, _, q) = pricing(view, &selection, &v, config);
+    // The reported bound must be the one of `v` (not, e.g., the trivial bound of the
+    // candidates present), and no omitted candidate may enter the top `s` under `v`.
+    let bound_covers_omitted = selection.lower_bound <= q + 1e-9 * q.abs().max(1e-12)
+        && generator
+            .omitted_gain_bound(&v)
+            .is_some_and(|g| g <= threshold);
+    let generated =
+        Array2::from_shape_vec((n - n0, t), all[n0 * t..].to_vec()).expect("rows of length T");
+    Ok(GeneratedSelection {
+        selection,
+        generated,
+        rounds,
+        bound_covers_omitted,
+    })
+}
+
+/// The entering threshold (the `s`-th largest gain under `v`, 0 if fewer candidates), every
+/// observation's cost under the selection, and the bound of `v`.
+fn pricing(
+    loss: ArrayView2<'_, f64>,
+    sel: &Selection,
+    v: &[f64],
+    cfg: &SelectConfig,
+) -> (f64, Vec<f64>, f64) {
+    let src = Source::Dense(loss);
+    let mut g = vec![0.0; loss.nrows()];
+    let mut vv = v.to_vec();
+    let q = source::dual_bound(
+        &src,
+        &mut vv,
+        cfg.outlier_cost,
+        cfg.modes,
+        &mut g,
+        &mut Vec::new(),
+    );
+    g.sort_by(|a, b| b.total_cmp(a));
+    let threshold = g.get(cfg.modes - 1).copied().unwrap_or(0.0).max(0.0);
+    let rho = cfg.outlier_cost.unwrap_or(f64::INFINITY);
+    let served = (0..loss.ncols())
+        .map(|j| {
+            sel.selected
+                .iter()
+                .map(|&k| loss[(k, j)])
+                .fold(rho, f64::min)
+        })
+        .collect();
+    (threshold, served, q)
+}
