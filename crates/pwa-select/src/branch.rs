@@ -14,7 +14,7 @@
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use crate::colgen::{self, LpRun, Node, RoundCounts};
 use crate::integer::{self, IntegerState};
@@ -219,7 +219,12 @@ pub(crate) fn search(
                     }
                 }
                 let gap = Some(colgen::BRANCH_GAP.max(tol));
-                colgen::solve_lp(src, cfg, &node, start, &y0, st.cost, gap, count, passes)?
+                let deadline = Duration::try_from_secs_f64(cfg.integer_time_limit)
+                    .ok()
+                    .and_then(|d| started.checked_add(d));
+                colgen::solve_lp(
+                    src, cfg, &node, start, &y0, st.cost, gap, deadline, count, passes,
+                )?
             }
         };
         // Incumbent: the fixed-in candidates and the largest y of the node's LP point.

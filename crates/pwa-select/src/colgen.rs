@@ -10,6 +10,8 @@
 //! `sum_t min(v_t, cap_t) - (sum of the s - |F1| largest gains of free candidates)`, valid for
 //! any `v` (see `docs/selection.md`).
 
+use std::time::Instant;
+
 use crate::pruned::{ActiveOrder, Pruned};
 use crate::source::{self, Source};
 use crate::{RestrictedSolver, SelectConfig, SelectError};
@@ -27,8 +29,10 @@ const GROW_EAGER_FRACTION: usize = 10;
 /// 29 s against 5-6 s; at `T = 500` a longer limit only delays an unavoidable stall.
 const CUT_LIMIT_OBSERVATIONS: usize = 2000;
 
-/// Restricted LPs with more active candidates than this are solved by the interior-point method
-/// from the start (`RestrictedSolver::CuttingPlane` only): Kelley's method needs more cuts the
+/// Restricted LPs with more active candidates than this, and more than `sqrt(kept pairs)`, are
+/// solved by the interior-point method from the start (`RestrictedSolver::CuttingPlane` only;
+/// with many observations an interior-point iteration, `O(pairs)`, costs more than the dense
+/// master's `O(|A|^2)` pivots): Kelley's method needs more cuts the
 /// more `y` are free at the optimum, each costing dense `O(|A|^2)` master pivots, and the
 /// master took 80-92% of the time at `|A|` = 150-400 (p-median, `p` >= 30). Measured on
 /// `bench-select --family pmedian` (seed 7, n = 300 and 600): at `p = 30` (`|A|` 135-250) the
@@ -146,7 +150,8 @@ fn fetch(src: &Source<'_>, node: &Node, k: usize, out: &mut [f64]) {
 /// Solves the LP of `node` by column generation, from the active candidates `start` (free ones;
 /// `y0` a warm point over them, or empty), until its relative gap is within `cfg.gap_tolerance`
 /// or its bound reaches `cutoff` (a subproblem whose bound is there is pruned); or, with
-/// `branch_gap`, once its LP value is below `cutoff` and within `branch_gap` of its bound.
+/// `branch_gap`, once its LP value is below `cutoff` and within `branch_gap` of its bound; or,
+/// after its first round, at `deadline`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn solve_lp(
     src: &Source<'_>,
@@ -156,6 +161,7 @@ pub(crate) fn solve_lp(
     y0: &[f64],
     cutoff: f64,
     branch_gap: Option<f64>,
+    deadline: Option<Instant>,
     count: &mut RoundCounts,
     passes: &mut usize,
 ) -> Result<LpRun, SelectError> {
@@ -191,12 +197,16 @@ pub(crate) fn solve_lp(
     for _ in 0..cfg.max_iterations {
         iterations += 1;
         count.rounds += 1;
+        if deadline.is_some_and(|d| Instant::now() >= d) && best_bound > f64::NEG_INFINITY {
+            // The branch-and-bound's time is up: the bound so far stands.
+            break;
+        }
         let a = active.len();
-        use_ipm |= may_switch && a > CUT_MAX_ACTIVE;
         let mut warm = vec![0.0; a];
         warm[..best_y.len()].copy_from_slice(&best_y);
         let r_tol = restricted_tol(tol, last_gap);
         let pr = Pruned::from_order(&rows, a, t, rho, &keep, &sorted);
+        use_ipm |= may_switch && a > CUT_MAX_ACTIVE && a * a > pr.pairs();
         let fast = match cfg.restricted_solver {
             _ if use_ipm => ipm::solve_restricted(&rows, a, t, s, rho, &pr, r_tol),
             RestrictedSolver::CuttingPlane => bundle::solve_restricted(

@@ -157,6 +157,7 @@ pub(crate) fn solve_with_dual(
                 &[],
                 st.cost,
                 None,
+                None,
                 &mut count,
                 &mut passes,
             )?;
