@@ -116,9 +116,10 @@ fn check(loss: ArrayView2<'_, f64>, sel: &Selection, s: usize, rho: Option<f64>,
     assert!(sel.integer_bound <= sel.integer_cost, "{sel:?}");
     let gap = (sel.integer_cost - sel.integer_bound) / sel.integer_cost.abs().max(1e-12);
     assert!((gap.max(0.0) - sel.gap).abs() <= 1e-12);
-    // (An LP value at zero is certified absolutely: its relative gap is rounding over 1e-12.)
+    // (An LP value at zero is certified absolutely: its relative gap is rounding over 1e-12;
+    // Clarabel's primal there is accurate to about 1e-8.)
     assert!(
-        sel.lp_gap <= tol || sel.lp_objective - sel.lower_bound <= 1e-12 * scale,
+        sel.lp_gap <= tol || sel.lp_objective - sel.lower_bound <= 1e-8 * scale,
         "LP not certified: {sel:?}"
     );
     match sel.status {
