@@ -39,6 +39,10 @@ pub struct CostGradient {
     /// is only one-sidedly differentiable for a discontinuous input; the gradient returned is
     /// the one for the input value `u(t_i)` as evaluated by the signal (see docs/adjoint.md).
     pub events_on_knots: usize,
+    /// Near-misses of guards along the execution (hybrid-sim's `Graze`): there a small
+    /// perturbation adds a transition, so the cost is not differentiable and the gradient is
+    /// the one of the execution without it (one-sided). 0 for a differentiable point.
+    pub grazes: usize,
 }
 
 /// Reusable buffers for [`pwa_gradient`] (the backward pass does not allocate once sized).
@@ -235,6 +239,7 @@ pub fn pwa_gradient<S: AffineModes + ?Sized>(
     out.d_theta.resize(np, 0.0);
     out.transitions = traj.transitions.len();
     out.events_on_knots = 0;
+    out.grazes = traj.grazes;
 
     let knots: &[f64] = input.breakpoints();
     let pc_input = input.polynomial_degree() == Some(0);

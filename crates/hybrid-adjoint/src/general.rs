@@ -242,6 +242,7 @@ pub fn general_gradient<S: HybridSystem + ?Sized>(
     out.d_x0 = lam;
     out.d_theta = mu;
     out.transitions = exec.events.len();
+    out.grazes = exec.grazes.len();
     if out.d_x0.iter().chain(&out.d_theta).any(|v| !v.is_finite()) {
         return Err(AdjointError::NonFinite {
             what: "gradient",

@@ -606,6 +606,8 @@ pub struct ParamGradient {
     pub d_input: Vec<f64>,
     /// Number of transitions.
     pub transitions: usize,
+    /// Near-misses of guards (see [`CostGradient::grazes`]).
+    pub grazes: usize,
 }
 
 /// `dphi(x(t_f))/d(x0, theta_system, theta_input)` along an execution of the augmented system
@@ -667,5 +669,6 @@ pub fn system_param_gradient<M: ParametricModel>(
     out.d_system.extend_from_slice(&g.d_x0[n0..]);
     out.d_input = g.d_theta;
     out.transitions = g.transitions;
+    out.grazes = g.grazes;
     Ok(())
 }

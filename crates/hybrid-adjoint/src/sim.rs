@@ -188,6 +188,7 @@ impl ForwardModel for ExactPwa {
         out.x0.extend_from_slice(x0);
         out.transitions.clear();
         out.samples.clear();
+        out.grazes = 0;
         let knots = input.breakpoints();
         let mut mode = mode0;
         let mut x = x0.to_vec();
@@ -520,6 +521,7 @@ pub fn trajectory_from_execution(
         copy(&mut tr.guard_gradient, &e.guard_gradient);
         copy(&mut tr.reset_jacobian, &e.reset_jacobian);
     }
+    out.grazes = exec.grazes.len();
     out.samples.clear();
     for &t in sample_times {
         let (m, x) = exec.state_at(t).ok_or_else(|| {

@@ -202,6 +202,8 @@ pub struct Trajectory {
     pub x_final: Vec<f64>,
     /// `(t, mode, x)` at requested sample times (right-continuous: after any transition at t).
     pub samples: Vec<(f64, usize, Vec<f64>)>,
+    /// Near-misses of guards (hybrid-sim's `Execution::grazes`).
+    pub grazes: usize,
 }
 
 impl Trajectory {

@@ -381,3 +381,128 @@ fn inconsistent_data_is_reported() {
     let e = pwa_gradient(m.system(), &tr2, &input, &[1.0, 0.0], &[], &mut ws, &mut g).unwrap_err();
     assert!(matches!(e, AdjointError::Tangency { event: 0, .. }), "{e}");
 }
+
+/// A ball in the plane `(h, v, x, vx)` under gravity 9.81 with a floor `h >= 0` (reset
+/// `v+ = -0.8 v-`) and a wall `10 - x >= 0` (reset `vx+ = -0.9 vx-`).
+fn ball_floor_wall() -> PwaHybrid {
+    let mut a = vec![0.0; 16];
+    a[1] = 1.0;
+    a[11] = 1.0;
+    let mut sys = PwaHybrid::new(0);
+    sys.add_mode(AffineMode::from_rows(4, 0, a, vec![], vec![0.0, -9.81, 0.0, 0.0]).unwrap())
+        .unwrap();
+    for (normal, offset, k, c) in [
+        ([1.0, 0.0, 0.0, 0.0], 0.0, 1, -0.8),
+        ([0.0, 0.0, -1.0, 0.0], 10.0, 3, -0.9),
+    ] {
+        let mut m = vec![0.0; 16];
+        for i in 0..4 {
+            m[i * 5] = if i == k { c } else { 1.0 };
+        }
+        let guard = HyperplaneGuard {
+            normal: normal.to_vec(),
+            offset,
+            target: 0,
+            reset_matrix: m,
+            reset_offset: vec![0.0; 4],
+        };
+        sys.add_guard(0, guard).unwrap();
+    }
+    sys
+}
+
+/// Regression: the wall is hit a few ulps before t_end (x = 1e-14 + 2 t = 10 at t = 5 - 5e-15),
+/// so the last Rk45 segment has no dense steps, and the system-parameter gradient used to
+/// panic in `Segment::eval`. Now d h(5) / d(gravity, h0) matches central differences of the
+/// exact flow (the vertical motion does not see the wall).
+#[test]
+fn system_parameters_through_a_segment_without_dense_steps() {
+    use hybrid_adjoint::{
+        AffineEntry, AffineParams, GeneralSettings, ParamAugmented, ParamGradient,
+        system_param_gradient,
+    };
+    use hybrid_sim::{ConstantInput, ExactFlow, Rk45};
+    let model =
+        AffineParams::new(ball_floor_wall(), vec![AffineEntry::C { mode: 0, row: 1 }]).unwrap();
+    let aug = ParamAugmented::new(model.clone());
+    let none = ConstantInput::new(vec![]);
+    let x0 = [50.0, 0.0, 1e-14, 2.0];
+    let xa = aug.initial_state(&x0, &[-9.81]).unwrap();
+    let exec = Rk45::new(SimSettings::with_tolerances(1e-12, 1e-14))
+        .unwrap()
+        .simulate(&aug, &none, 0, 0.0, &xa, 5.0)
+        .unwrap();
+    assert!(5.0 - exec.events.last().unwrap().t < 1e-13);
+    let mut g = ParamGradient::default();
+    let fine = GeneralSettings {
+        step_norm: 0.01,
+        ..GeneralSettings::default()
+    };
+    system_param_gradient(&aug, &exec, &none, &[1.0, 0.0, 0.0, 0.0], &fine, &mut g).unwrap();
+    let height = |c: f64, h0: f64| {
+        let sys = model.system_at(&[c]).unwrap();
+        let e = ExactFlow::new(&sys, SimSettings::default())
+            .unwrap()
+            .simulate(&none, 0, 0.0, &[h0, 0.0, 1e-14, 2.0], 5.0)
+            .unwrap();
+        e.final_state().unwrap().1[0]
+    };
+    let h = 1e-6;
+    let fd_c = (height(-9.81 + h, 50.0) - height(-9.81 - h, 50.0)) / (2.0 * h);
+    let fd_h = (height(-9.81, 50.0 + h) - height(-9.81, 50.0 - h)) / (2.0 * h);
+    assert!(
+        (g.d_system[0] - fd_c).abs() < 1e-6 * fd_c.abs(),
+        "{} vs {fd_c}",
+        g.d_system[0]
+    );
+    assert!(
+        (g.d_x0[0] - fd_h).abs() < 1e-6 * fd_h.abs(),
+        "{} vs {fd_h}",
+        g.d_x0[0]
+    );
+}
+
+/// Regression: an execution that passes within 1e-15 of a guard without crossing it gave a
+/// finite gradient and no sign that the cost is not differentiable there. The gradient now
+/// counts the graze; a clear miss counts none.
+#[test]
+fn grazes_are_counted_with_the_gradient() {
+    for (gap, want) in [(1e-15, 1), (1e-6, 0)] {
+        // h'' = -2 + u from (0, 2): apex h = 1 at t = 1 for u = 0; ceiling 1 + gap - h >= 0.
+        let mut sys = PwaHybrid::new(1);
+        sys.add_mode(
+            AffineMode::from_rows(
+                2,
+                1,
+                vec![0.0, 1.0, 0.0, 0.0],
+                vec![0.0, 1.0],
+                vec![0.0, -2.0],
+            )
+            .unwrap(),
+        )
+        .unwrap();
+        sys.add_guard(
+            0,
+            HyperplaneGuard::identity_reset(vec![-1.0, 0.0], 1.0 + gap, 0),
+        )
+        .unwrap();
+        let m = SimExact::new(sys, SimSettings::default()).unwrap();
+        let input = PiecewiseConstant::uniform(1, 0.0, 0.5, vec![0.0; 4]).unwrap();
+        let mut tr = Trajectory::default();
+        m.simulate(0.0, &[0.0, 2.0], 0, 2.0, &input, &[], &mut tr)
+            .unwrap();
+        assert!(tr.transitions.is_empty());
+        let mut g = CostGradient::default();
+        pwa_gradient(
+            m.system(),
+            &tr,
+            &input,
+            &[1.0, 0.0],
+            &[],
+            &mut CostateWorkspace::default(),
+            &mut g,
+        )
+        .unwrap();
+        assert_eq!(g.grazes, want, "gap {gap:e}");
+    }
+}

@@ -51,20 +51,35 @@ pub enum SimError {
         /// Window length (setting `zeno_window`).
         window: f64,
     },
-    /// The state is in no domain: a guard of the current mode is negative beyond the domain tolerance
-    /// (at the start, or right after a reset), or the reset sends the state straight out of its new domain.
+    /// The state is outside the domain of its mode: a guard is negative beyond the domain
+    /// tolerance (at the start, or right after a reset).
     #[error(
-        "state outside every domain at t = {t}: guard {guard} of mode {mode} has value {value:e}"
+        "state outside the domain of mode {mode} at t = {t}: guard {guard} has value {value:e} < 0"
     )]
     OutsideDomain {
         /// Time.
         t: f64,
-        /// Mode whose domain is left.
+        /// Mode whose domain the state is not in.
         mode: usize,
         /// Guard of that mode which is violated.
         guard: usize,
-        /// Guard value g(x) (negative) or, for a state on the guard moving out, dg/dt.
+        /// Guard value g(x) (negative).
         value: f64,
+    },
+    /// The state is on a guard (within the domain tolerance) and the flow points out of the
+    /// domain, so it would leave at once (at the start, or right after a reset).
+    #[error(
+        "state on guard {guard} of mode {mode} at t = {t} moves out of the domain at once (dg/dt = {normal_speed:e} < 0)"
+    )]
+    LeavesDomain {
+        /// Time.
+        t: f64,
+        /// Mode.
+        mode: usize,
+        /// Guard the state is on.
+        guard: usize,
+        /// dg/dt = grad g . F (negative).
+        normal_speed: f64,
     },
     /// A state, vector field, guard or input value is NaN or infinite.
     #[error("non-finite {what} at t = {t} in mode {mode}")]

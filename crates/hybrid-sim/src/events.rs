@@ -25,13 +25,63 @@ impl GuardState {
     }
 }
 
+/// How far from zero a guard value may be and still count as "on the guard": the relative
+/// setting `domain_tol` times the guard's scale at `x`, `sum_i |dg/dx_i x_i| + |g(x)|` (the size
+/// of the terms whose rounding makes g), plus the guard's change over the time rounding of an
+/// event located to a few ulps, `8 eps (|t| + span) |dg/dt|` (`span` = the simulated interval).
+pub(crate) fn guard_tolerance(
+    settings: &SimSettings,
+    t: f64,
+    span: f64,
+    x: &[f64],
+    g: f64,
+    grad: &[f64],
+    gd: f64,
+) -> f64 {
+    let scale: f64 = grad.iter().zip(x).map(|(a, v)| (a * v).abs()).sum::<f64>() + g.abs();
+    settings.domain_tol * scale + 8.0 * f64::EPSILON * (t.abs() + span) * gd.abs()
+}
+
+/// Whether a local minimum `gmin >= 0` of a guard along the flow (at time t, state x, guard
+/// gradient `grad`, velocity `f`, curvature `g'' = curvature > 0`) is a graze: so close to the
+/// guard that a perturbation of the rounding size, or one that makes a crossing so shallow
+/// that it would be reported as a tangency (entry speed `sqrt(2 g'' gmin) <= tangency_tol
+/// |grad g| |F|`), changes the execution. The cost of such an execution is not
+/// differentiable there.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn is_graze(
+    settings: &SimSettings,
+    t: f64,
+    span: f64,
+    x: &[f64],
+    gmin: f64,
+    grad: &[f64],
+    f: &[f64],
+    curvature: f64,
+) -> bool {
+    let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+    let speed = settings.tangency_tol * norm(grad) * norm(f);
+    let shallow = if curvature > 0.0 {
+        speed * speed / (2.0 * curvature)
+    } else {
+        0.0
+    };
+    gmin <= shallow.max(guard_tolerance(settings, t, span, x, gmin, grad, 0.0))
+}
+
 /// Checks that `x` is in the domain of `mode` at the start of a segment and fills `gs`.
-/// `f` is F(t, x, u(t)); `grad` is scratch of length n.
+/// `f` is F(t, x, u(t)); `grad` is scratch of length n; `span` the simulated interval's length.
+/// Right after a transition, `exec`'s last event is the one that started the segment: four
+/// times its guard residual is added to the tolerance (both integrators locate later crossings
+/// of a guard the segment starts on relative to its starting value, so a residual accepted
+/// once stays with the state and must be accepted again when the speed has dropped).
 pub(crate) fn start_segment<S: HybridSystem + ?Sized>(
     sys: &S,
     settings: &SimSettings,
+    exec: &Execution,
     mode: usize,
     t: f64,
+    span: f64,
     x: &[f64],
     f: &[f64],
     grad: &mut [f64],
@@ -39,6 +89,10 @@ pub(crate) fn start_segment<S: HybridSystem + ?Sized>(
 ) -> Result<(), SimError> {
     let m = sys.n_guards(mode);
     gs.resize(m);
+    let slack = exec
+        .events
+        .last()
+        .map_or(0.0, |e| 4.0 * e.guard_residual.abs());
     for j in 0..m {
         let g = sys.guard(mode, j, x);
         if !g.is_finite() {
@@ -50,7 +104,8 @@ pub(crate) fn start_segment<S: HybridSystem + ?Sized>(
         }
         sys.guard_gradient(mode, j, x, grad);
         let gd: f64 = grad.iter().zip(f).map(|(a, b)| a * b).sum();
-        if g < -settings.domain_tol {
+        let tol = guard_tolerance(settings, t, span, x, g, grad, gd) + slack;
+        if g < -tol {
             return Err(SimError::OutsideDomain {
                 t,
                 mode,
@@ -58,14 +113,14 @@ pub(crate) fn start_segment<S: HybridSystem + ?Sized>(
                 value: g,
             });
         }
-        if g <= settings.domain_tol {
+        if g <= tol {
             if gd < 0.0 {
                 // On the guard and moving out: the state leaves its domain at once.
-                return Err(SimError::OutsideDomain {
+                return Err(SimError::LeavesDomain {
                     t,
                     mode,
                     guard: j,
-                    value: gd,
+                    normal_speed: gd,
                 });
             }
             gs.on_guard[j] = true;

@@ -16,10 +16,12 @@
 
 use std::sync::Arc;
 
-use crate::events::{GuardState, make_event, record_event, start_segment, tangency_or_zeno};
+use crate::events::{
+    GuardState, illinois, is_graze, make_event, record_event, start_segment, tangency_or_zeno,
+};
 use crate::execution::{Dense, Segment};
 use crate::matfun::{expm_integrals_rm, matvec_add_rm, matvec_rm};
-use crate::{AffineMode, Execution, InputSignal, PwaHybrid, SimError, SimSettings};
+use crate::{AffineMode, Execution, Graze, InputSignal, PwaHybrid, SimError, SimSettings};
 
 /// Maximum number of Taylor terms (including the zeroth).
 pub(crate) const MAX_TERMS: usize = 64;
@@ -334,6 +336,10 @@ pub struct ExactFlow {
     g1: Vec<f64>,
     gd1: Vec<f64>,
     gs: GuardState,
+    /// Length of the interval being simulated (for the domain tolerance).
+    span: f64,
+    /// Near-misses found on the current sub-step.
+    grazes: Vec<Graze>,
 }
 
 #[derive(Clone, Copy, Default)]
@@ -431,6 +437,8 @@ impl ExactFlow {
             g1: vec![0.0; gmax],
             gd1: vec![0.0; gmax],
             gs: GuardState::default(),
+            span: 0.0,
+            grazes: Vec::new(),
         })
     }
 
@@ -576,6 +584,7 @@ impl ExactFlow {
 
         let mut mode = mode0;
         let mut t = t0;
+        self.span = t_end - t0;
         self.x[..n0].copy_from_slice(x0);
         self.begin_segment(input, mode, t, degree, exec)?;
 
@@ -735,7 +744,11 @@ impl ExactFlow {
                     };
                     let crossing = g1 < 0.0 || (g1 == 0.0 && gd1 < 0.0);
                     let m_bound = info.guard_norms[j] * xdd_bound;
-                    if !crossing && certified_positive(&iv, m_bound) {
+                    let certified = !crossing && certified_positive(&iv, m_bound);
+                    // g' < 0 at the start and >= 0 at the end: a local minimum inside, which may
+                    // come within rounding of the guard without crossing it (a graze).
+                    let minimum_inside = iv.gda < 0.0 && gd1 >= 0.0;
+                    if certified && !minimum_inside {
                         continue;
                     }
                     if terms == 0 {
@@ -748,39 +761,78 @@ impl ExactFlow {
                             &mut self.derivs,
                         );
                     }
-                    exec.stats.root_searches += 1;
-                    let tol = 4.0 * f64::EPSILON * (t.abs() + w);
-                    let found = isolate(
-                        &iv,
-                        m_bound,
-                        tol,
-                        &gdef.normal,
-                        &self.derivs,
-                        terms,
-                        n,
-                        &mut self.dx,
-                        &mut self.xdot,
-                    )
-                    .map_err(|speed| {
-                        tangency_or_zeno(
-                            exec,
-                            &self.settings,
-                            SimError::GuardTangency {
-                                t,
-                                mode,
-                                guard: j,
-                                normal_speed: speed,
-                            },
+                    let found = if certified {
+                        None
+                    } else {
+                        exec.stats.root_searches += 1;
+                        let tol = 4.0 * f64::EPSILON * (t.abs() + w);
+                        isolate(
+                            &iv,
+                            m_bound,
+                            tol,
+                            &gdef.normal,
+                            &self.derivs,
+                            terms,
+                            n,
+                            &mut self.dx,
+                            &mut self.xdot,
                         )
-                    })?;
+                        .map_err(|speed| {
+                            tangency_or_zeno(
+                                exec,
+                                &self.settings,
+                                SimError::GuardTangency {
+                                    t,
+                                    mode,
+                                    guard: j,
+                                    normal_speed: speed,
+                                },
+                            )
+                        })?
+                    };
                     if let Some(tau) = found {
                         let tie = 4.0 * f64::EPSILON * (t.abs() + w);
                         match best {
                             Some((_, tb)) if tau >= tb - tie => {}
                             _ => best = Some((j, tau)),
                         }
+                    } else if minimum_inside {
+                        let (tau, gmin) = local_minimum(
+                            &iv,
+                            &gdef.normal,
+                            &self.derivs,
+                            terms,
+                            n,
+                            &mut self.dx,
+                            &mut self.xdot,
+                        );
+                        for i in 0..n {
+                            self.acc[i] = self.x[i] + self.dx[i];
+                        }
+                        let curvature = (gd1 - iv.gda) / w;
+                        if is_graze(
+                            &self.settings,
+                            t + tau,
+                            self.span,
+                            &self.acc[..n],
+                            gmin,
+                            &gdef.normal,
+                            &self.xdot[..n],
+                            curvature,
+                        ) {
+                            self.grazes.push(Graze {
+                                t: t + tau,
+                                mode,
+                                guard: j,
+                                gap: gmin,
+                            });
+                        }
                     }
                 }
+                // Near-misses before the crossing (if any) belong to this execution.
+                let t_cut = best.map_or(f64::INFINITY, |(_, tau)| t + tau);
+                exec.grazes
+                    .extend(self.grazes.drain(..).filter(|gz| gz.t < t_cut));
                 exec.stats.steps += 1;
                 if exec.stats.steps > self.settings.max_steps {
                     return Err(SimError::LimitReached {
@@ -893,8 +945,10 @@ impl ExactFlow {
         start_segment(
             &self.sys,
             &self.settings,
+            exec,
             mode,
             t,
+            self.span,
             &self.x[..n],
             &self.f0[..n],
             &mut self.grad[..n],
@@ -986,6 +1040,29 @@ fn isolate(
         }
     }
     Ok(None)
+}
+
+/// The minimum of g on a sub-step whose slope goes from negative to non-negative: its offset
+/// `tau` and value, by Illinois on g' along the Taylor series (`dx`, `xdot` are left at tau).
+fn local_minimum(
+    iv: &Interval,
+    normal: &[f64],
+    derivs: &[f64],
+    terms: usize,
+    n: usize,
+    dx: &mut [f64],
+    xdot: &mut [f64],
+) -> (f64, f64) {
+    let tau = illinois(
+        |s| -eval_guard(iv.ga, normal, derivs, terms, n, s, dx, xdot).1,
+        iv.a,
+        -iv.gda,
+        iv.b,
+        -iv.gdb,
+        1e-10 * (iv.b - iv.a),
+    );
+    let (g, _) = eval_guard(iv.ga, normal, derivs, terms, n, tau, dx, xdot);
+    (tau, g)
 }
 
 /// Safeguarded Newton on a bracket where g is decreasing with `g(a) > 0 >= g(b)`.

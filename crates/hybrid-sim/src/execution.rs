@@ -81,6 +81,11 @@ impl Segment {
         }
         match &self.dense {
             Dense::None => false,
+            // A segment shorter than one step (it starts a few ulps before the final time or a
+            // breakpoint, where the integrator jumps over the negligible remainder) has no dense
+            // data: its ends are at most a few ulps of time apart, so interpolate them.
+            Dense::Rk { steps } if steps.is_empty() => self.interpolate_ends(t, x),
+            Dense::Affine { knots, .. } if knots.is_empty() => self.interpolate_ends(t, x),
             Dense::Rk { steps } => {
                 let stride = 2 + 5 * n;
                 let count = steps.len() / stride;
@@ -116,9 +121,6 @@ impl Segment {
                 let p = info.mode.p();
                 let stride = 1 + n + p * (degree + 1);
                 let count = knots.len() / stride;
-                if count == 0 {
-                    return false;
-                }
                 let mut lo = 0;
                 let mut hi = count;
                 while hi - lo > 1 {
@@ -143,6 +145,17 @@ impl Segment {
                 true
             }
         }
+    }
+}
+
+impl Segment {
+    /// Linear interpolation between the segment's ends (for segments without dense data).
+    fn interpolate_ends(&self, t: f64, x: &mut [f64]) -> bool {
+        let w = ((t - self.t_start) / (self.t_end - self.t_start)).clamp(0.0, 1.0);
+        for ((xi, a), b) in x.iter_mut().zip(&self.x_start).zip(&self.x_end) {
+            *xi = a + w * (b - a);
+        }
+        true
     }
 }
 
@@ -205,6 +218,24 @@ impl Event {
     }
 }
 
+/// A near-miss of a guard: along the flow, guard `guard` of `mode` came down to `gap >= 0` at
+/// time `t` and rose again without crossing, with `gap` so small that a crossing this deep
+/// would be a tangency (`SimSettings::tangency_tol`) or within the rounding of g
+/// (`SimSettings::domain_tol`). The execution is valid, but a small perturbation of the
+/// initial state or input can add a transition there: a cost of this execution is not
+/// differentiable at it (`hybrid-adjoint` reports grazes with every gradient).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Graze {
+    /// Time of the minimum.
+    pub t: f64,
+    /// Mode.
+    pub mode: usize,
+    /// Guard index within the mode.
+    pub guard: usize,
+    /// The guard's value at the minimum (>= 0).
+    pub gap: f64,
+}
+
 /// Counters of one simulation.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SimStats {
@@ -226,6 +257,8 @@ pub struct Execution {
     pub segments: Vec<Segment>,
     /// Transitions in time order.
     pub events: Vec<Event>,
+    /// Near-misses of guards without a transition, in time order.
+    pub grazes: Vec<Graze>,
     /// Counters.
     pub stats: SimStats,
 }
@@ -251,6 +284,7 @@ impl Execution {
     pub fn clear(&mut self) {
         self.segments.clear();
         self.events.clear();
+        self.grazes.clear();
         self.stats = SimStats::default();
     }
 

@@ -51,7 +51,7 @@ mod system;
 pub use convert::{ConvertOptions, discrete_to_hybrid, discretize_zoh, hybrid_to_discrete};
 pub use error::SimError;
 pub use exact::{ExactFlow, MAX_INPUT_DEGREE, affine_flow_constant};
-pub use execution::{Event, Execution, Samples, Segment, SimStats};
+pub use execution::{Event, Execution, Graze, Samples, Segment, SimStats};
 pub use input::{ConstantInput, InputSignal, PiecewiseConstant, PiecewiseLinear};
 pub use pwa::{AffineMode, HyperplaneGuard, PwaHybrid};
 pub use rk::Rk45;

@@ -10,10 +10,10 @@
 //! inside one step) is missed: bound it with `max_step` (see docs/hybrid-sim.md).
 
 use crate::events::{
-    GuardState, illinois, make_event, record_event, start_segment, tangency_or_zeno,
+    GuardState, illinois, is_graze, make_event, record_event, start_segment, tangency_or_zeno,
 };
 use crate::execution::{Dense, Segment};
-use crate::{Execution, HybridSystem, InputSignal, SimError, SimSettings};
+use crate::{Execution, Graze, HybridSystem, InputSignal, SimError, SimSettings};
 
 const C: [f64; 7] = [0.0, 0.2, 0.3, 0.8, 8.0 / 9.0, 1.0, 1.0];
 const A2: [f64; 1] = [0.2];
@@ -84,6 +84,10 @@ pub struct Rk45 {
     grad: Vec<f64>,
     graw: Vec<f64>,
     gs: GuardState,
+    /// Length of the interval being simulated (for the domain tolerance).
+    span: f64,
+    /// Near-misses found on the current step.
+    grazes: Vec<Graze>,
 }
 
 impl Rk45 {
@@ -103,6 +107,8 @@ impl Rk45 {
             grad: Vec::new(),
             graw: Vec::new(),
             gs: GuardState::default(),
+            span: 0.0,
+            grazes: Vec::new(),
         })
     }
 
@@ -179,8 +185,10 @@ impl Rk45 {
         start_segment(
             sys,
             &self.settings,
+            exec,
             mode,
             t,
+            self.span,
             &self.y[..n],
             k1,
             &mut self.grad[..n],
@@ -272,6 +280,7 @@ impl Rk45 {
 
         let mut mode = mode0;
         let mut t = t0;
+        self.span = t_end - t0;
         self.y[..x0.len()].copy_from_slice(x0);
         self.begin_segment(sys, input, mode, t, exec)?;
         let mut h = self.initial_step(x0.len(), t, t_end);
@@ -438,10 +447,33 @@ impl Rk45 {
                     let p1 = psi(1.0);
                     if p0 < 0.0 && p1 > 0.0 {
                         // Illinois expects f(a) > 0 > f(b): use -psi.
-                        let thm = illinois(|th| -psi(th), 0.0, -p0, 1.0, -p1, 1e-6);
+                        let thm = illinois(|th| -psi(th), 0.0, -p0, 1.0, -p1, 1e-10);
                         let v = phi(thm, &mut xq);
                         if v < 0.0 {
                             bracket = Some((0.0, ga, thm, v));
+                        } else {
+                            // No crossing: a near-miss if the minimum is within the tolerances.
+                            let mut grad = vec![0.0; n];
+                            sys.guard_gradient(mode, j, &xq, &mut grad);
+                            interp_deriv(&self.r, n, thm, &mut dq);
+                            dq[..n].iter_mut().for_each(|d| *d /= h);
+                            if is_graze(
+                                &s,
+                                t + thm * h,
+                                self.span,
+                                &xq[..n],
+                                v,
+                                &grad,
+                                &dq[..n],
+                                (gdb - gda) / h,
+                            ) {
+                                self.grazes.push(Graze {
+                                    t: t + thm * h,
+                                    mode,
+                                    guard: j,
+                                    gap: v,
+                                });
+                            }
                         }
                     }
                     self.dq = dq;
@@ -485,6 +517,10 @@ impl Rk45 {
                 }
                 self.xq = xq;
             }
+            // Near-misses before the crossing (if any) belong to this execution.
+            let t_cut = best.map_or(f64::INFINITY, |(_, th)| t + th * h);
+            exec.grazes
+                .extend(self.grazes.drain(..).filter(|gz| gz.t < t_cut));
             if let Some((j, th)) = best {
                 let te = if th >= 1.0 { t1 } else { t + th * h };
                 let mut xm = vec![0.0; n];

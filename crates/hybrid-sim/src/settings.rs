@@ -34,8 +34,12 @@ pub struct SimSettings {
     /// and is reported as [`SimError::GuardTangency`] (default 1e-7: near a tangency, rounding of g at
     /// the eps level moves the computed contact by sqrt(eps) ~ 1.5e-8 in relative slope).
     pub tangency_tol: f64,
-    /// A state with a guard value below `-domain_tol` is outside its domain; within `domain_tol`
-    /// of zero it is on the guard (default 1e-9).
+    /// Relative tolerance of "on the guard" (default 1e-13): at a segment start (the initial
+    /// state, or right after a reset), a guard value with `|g| <= domain_tol * s + 8 eps (|t| +
+    /// span) |dg/dt|` counts as zero, where `s = sum_i |dg/dx_i x_i| + |g|` is the scale of the
+    /// terms that make g and `span = t_end - t0`; below minus that it is outside the domain.
+    /// The second term covers an event located to a few ulps of time. With the default, a
+    /// hopper at 1e-12 mm above its 1 mm guard is above it, not on it.
     pub domain_tol: f64,
     /// Keep dense output (default true). Without it, `Execution::state_at` only answers at segment ends.
     pub dense_output: bool,
@@ -53,7 +57,7 @@ impl Default for SimSettings {
             zeno_events: 10,
             zeno_window: 1e-3,
             tangency_tol: 1e-7,
-            domain_tol: 1e-9,
+            domain_tol: 1e-13,
             dense_output: true,
         }
     }
