@@ -130,28 +130,8 @@ pub struct IdentifiedPlant {
     left_inverses: Vec<Array2<f64>>,
 }
 
-fn pinv(c: &Array2<f64>) -> Option<Array2<f64>> {
-    // 2 x 2 (or general small) left inverse through the normal equations, n <= 2 closed form.
-    let ctc = c.t().dot(c);
-    if ctc.dim() == (2, 2) {
-        let det = ctc[[0, 0]] * ctc[[1, 1]] - ctc[[0, 1]] * ctc[[1, 0]];
-        if det.abs() <= 1e-14 * ctc.iter().fold(0.0f64, |a, v| a.max(v.abs())).powi(2) {
-            return None;
-        }
-        let inv = ndarray::array![
-            [ctc[[1, 1]] / det, -ctc[[0, 1]] / det],
-            [-ctc[[1, 0]] / det, ctc[[0, 0]] / det]
-        ];
-        Some(inv.dot(&c.t()))
-    } else if ctc.dim() == (1, 1) && ctc[[0, 0]] > 0.0 {
-        Some(c.t().mapv(|v| v / ctc[[0, 0]]))
-    } else {
-        None
-    }
-}
-
 impl IdentifiedPlant {
-    /// Converts `model` (sampled every `dt` s; n <= 2, full-column-rank C) for simulation and control.
+    /// Converts `model` (sampled every `dt` s; full-column-rank C) for simulation and control.
     pub fn new(model: &PwaStateSpaceModel, dt: f64) -> Result<Self> {
         let hybrid = discrete_to_hybrid(model, dt, &ConvertOptions::default()).map_err(|e| {
             HopperError::Sim {
@@ -164,9 +144,9 @@ impl IdentifiedPlant {
             .iter()
             .enumerate()
             .map(|(i, s)| {
-                pinv(&s.c).ok_or_else(|| {
+                pwa_core::dense::left_inverse(s.c.view()).map_err(|_| {
                     HopperError::InvalidModel(format!(
-                        "submodel {i}: C must have full column rank and n <= 2 to map outputs to states"
+                        "submodel {i}: C must have full column rank to map outputs to states"
                     ))
                 })
             })

@@ -26,7 +26,9 @@ use ndarray::{Array1, Array2};
 use pwa_core::{Partition, PartitionDomain, PwaStateSpaceModel, StateSpaceSubmodel};
 use serde::{Deserialize, Serialize};
 
-use crate::{AffineMode, HyperplaneGuard, PwaHybrid, SimError, matfun};
+use pwa_core::dense;
+
+use crate::{AffineMode, HyperplaneGuard, PwaHybrid, SimError};
 
 type Result<T> = std::result::Result<T, SimError>;
 
@@ -44,53 +46,16 @@ fn sim_err(what: String) -> impl FnOnce(SimError) -> SimError {
     move |e| SimError::InvalidModel(format!("{what}: {e}"))
 }
 
-/// Left inverse `(C^T C)^-1 C^T` of a full-column-rank `C` (q x n), by Gaussian elimination
-/// with partial pivoting on the n x n normal equations.
+/// Left inverse of submodel `mode`'s output matrix (the reset into that mode needs it).
 fn left_inverse(c: &Array2<f64>, mode: usize) -> Result<Array2<f64>> {
-    let (q, n) = c.dim();
-    let mut m = c.t().dot(c);
-    let mut rhs = c.t().to_owned(); // n x q
-    let scale = m
-        .iter()
-        .fold(0.0f64, |a, v| a.max(v.abs()))
-        .max(f64::MIN_POSITIVE);
-    for col in 0..n {
-        let piv = (col..n)
-            .max_by(|&a, &b| m[[a, col]].abs().total_cmp(&m[[b, col]].abs()))
-            .unwrap_or(col);
-        if m[[piv, col]].abs() <= 1e-13 * scale {
-            return Err(SimError::InvalidModel(format!(
-                "submodel {mode}: C ({q} x {n}) does not have full column rank, so its state cannot be \
-                 recovered from the output (needed for the reset into this mode)"
-            )));
-        }
-        if piv != col {
-            for k in 0..n {
-                m.swap([piv, k], [col, k]);
-            }
-            for k in 0..q {
-                rhs.swap([piv, k], [col, k]);
-            }
-        }
-        for r in 0..n {
-            if r != col {
-                let f = m[[r, col]] / m[[col, col]];
-                if f != 0.0 {
-                    for k in 0..n {
-                        m[[r, k]] -= f * m[[col, k]];
-                    }
-                    for k in 0..q {
-                        rhs[[r, k]] -= f * rhs[[col, k]];
-                    }
-                }
-            }
-        }
-    }
-    for r in 0..n {
-        let d = m[[r, r]];
-        rhs.row_mut(r).mapv_inplace(|v| v / d);
-    }
-    Ok(rhs)
+    dense::left_inverse(c.view()).map_err(|_| {
+        SimError::InvalidModel(format!(
+            "submodel {mode}: C ({} x {}) does not have full column rank, so its state cannot be \
+             recovered from the output (needed for the reset into this mode)",
+            c.nrows(),
+            c.ncols()
+        ))
+    })
 }
 
 /// The continuous-time hybrid system of a discrete-time state-space PWA model sampled every `dt`
@@ -206,7 +171,7 @@ pub fn discretize_zoh(
         }
         aug[[i, n + p]] = mode.c()[i] * dt;
     }
-    let e = matfun::expm(aug.view()).map_err(sim_err("discretize_zoh".into()))?;
+    let e = dense::expm(aug.view())?;
     let ad = Array2::from_shape_fn((n, n), |(i, j)| e[[i, j]]);
     let bd = Array2::from_shape_fn((n, p), |(i, j)| e[[i, n + j]]);
     let gd = Array1::from_shape_fn(n, |i| e[[i, n + p]]);

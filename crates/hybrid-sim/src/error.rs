@@ -116,11 +116,6 @@ pub enum SimError {
     #[error("exact flow not applicable: {0}")]
     NotApplicable(String),
     /// A matrix function failed (singular matrix, no real principal logarithm, no convergence).
-    #[error("matrix function `{function}` failed: {reason}")]
-    MatFun {
-        /// Function name (`expm`, `logm`, `sqrtm`, `solve`).
-        function: &'static str,
-        /// Why.
-        reason: String,
-    },
+    #[error(transparent)]
+    Dense(#[from] pwa_core::dense::DenseError),
 }

@@ -3,7 +3,7 @@
 //! Within a mode `x' = A x + B u + c` and between two input breakpoints (where `u` is a polynomial of
 //! degree d), the solution is propagated with sub-steps of length `delta`: `x(t + delta) = Phi x(t) +
 //! sum_k Gamma_k B U_k + Gamma_0 c`, with `Phi, Gamma_k` from one exponential of an augmented matrix
-//! (see [`crate::matfun::expm_integrals`]), cached per mode for the sub-step length. Sub-steps are
+//! (see `pwa_core::dense::expm_integrals`), cached per mode for the sub-step length. Sub-steps are
 //! bounded by `rho delta <= 0.5`, with `rho = ||D^-1 A D||_inf` after diagonal balancing `D`.
 //!
 //! Guard crossings are isolated on the exact solution: on each sub-step, a rigorous bound `M` on
@@ -20,8 +20,8 @@ use crate::events::{
     GuardState, illinois, is_graze, make_event, record_event, start_segment, tangency_or_zeno,
 };
 use crate::execution::{Dense, Segment};
-use crate::matfun::{expm_integrals_rm, matvec_add_rm, matvec_rm};
 use crate::{AffineMode, Execution, Graze, InputSignal, PwaHybrid, SimError, SimSettings};
+use pwa_core::dense::{expm_integrals_rm, mat_vec, mat_vec_add};
 
 /// Maximum number of Taylor terms (including the zeroth).
 pub(crate) const MAX_TERMS: usize = 64;
@@ -152,14 +152,14 @@ pub(crate) fn taylor_derivatives(
         let (head, tail) = derivs.split_at_mut((j + 1) * n);
         let prev = &head[j * n..];
         let next = &mut tail[..n];
-        matvec_rm(n, n, m.a(), prev, next);
+        mat_vec(n, n, m.a(), prev, next);
         if j == 0 {
             for i in 0..n {
                 next[i] += m.c()[i];
             }
         }
         if j <= degree && p > 0 {
-            matvec_add_rm(n, p, m.b(), &ucoef[j * p..(j + 1) * p], next);
+            mat_vec_add(n, p, m.b(), &ucoef[j * p..(j + 1) * p], next);
         }
     }
     terms
@@ -506,7 +506,7 @@ impl ExactFlow {
             }
         }
         let mut gc = vec![0.0; n];
-        matvec_rm(n, n, &gammas[0], m.c(), &mut gc);
+        mat_vec(n, n, &gammas[0], m.c(), &mut gc);
         self.caches[mode] = StepCache {
             h,
             degree,
@@ -652,12 +652,12 @@ impl ExactFlow {
                 let mut terms = 0;
                 if cached {
                     let c = &self.caches[mode];
-                    matvec_rm(n, n, &c.phi, &self.x[..n], &mut self.x1[..n]);
+                    mat_vec(n, n, &c.phi, &self.x[..n], &mut self.x1[..n]);
                     for i in 0..n {
                         self.x1[i] += c.gc[i];
                     }
                     for kk in 0..=degree {
-                        matvec_add_rm(
+                        mat_vec_add(
                             n,
                             p,
                             &c.gb[kk * n * p..(kk + 1) * n * p],
@@ -698,9 +698,9 @@ impl ExactFlow {
                     .eval(&self.x1[..n], &self.u[..p], &mut self.f1[..n]);
                 // Bound on |D^-1 x''| over the sub-step.
                 // x''(0) = A f0 + B u'(0).
-                matvec_rm(n, n, info.mode.a(), &self.f0[..n], &mut self.acc[..n]);
+                mat_vec(n, n, info.mode.a(), &self.f0[..n], &mut self.acc[..n]);
                 if degree >= 1 && p > 0 {
-                    matvec_add_rm(
+                    mat_vec_add(
                         n,
                         p,
                         info.mode.b(),
@@ -1128,10 +1128,10 @@ pub fn affine_flow_constant(
     let (phi, g) = expm_integrals_rm(n, mode.a(), h, 0)?;
     let mut v = mode.c().to_vec();
     if p > 0 {
-        matvec_add_rm(n, p, mode.b(), u, &mut v);
+        mat_vec_add(n, p, mode.b(), u, &mut v);
     }
     let mut out = vec![0.0; n];
-    matvec_rm(n, n, &phi, x0, &mut out);
-    matvec_add_rm(n, n, &g[0], &v, &mut out);
+    mat_vec(n, n, &phi, x0, &mut out);
+    mat_vec_add(n, n, &g[0], &v, &mut out);
     Ok(out)
 }

@@ -205,7 +205,7 @@ impl Event {
         let n = self.x_minus.len();
         let nt = self.x_plus.len();
         let mut drf = vec![0.0; nt];
-        crate::matfun::matvec_rm(nt, n, &self.reset_jacobian, &self.f_minus, &mut drf);
+        pwa_core::dense::mat_vec(nt, n, &self.reset_jacobian, &self.f_minus, &mut drf);
         let speed = self.normal_speed();
         let mut xi = self.reset_jacobian.clone();
         for i in 0..nt {

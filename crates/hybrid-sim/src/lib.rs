@@ -11,7 +11,7 @@
 //!   exact solution) for [`PwaHybrid`] with inputs polynomial between breakpoints.
 //! - [`Execution`]: segments with dense evaluation, [`Event`]s with what the costate needs
 //!   (`x-`, `x+`, `F(x-)`, `F(x+)`, guard gradient, `DR`, saltation matrix), fixed-rate sampling.
-//! - [`matfun`]: matrix exponential, logarithm, square root, Van Loan integrals of small matrices.
+//! - Small dense algebra (matrix exponential, logarithm, Van Loan integrals) is `pwa_core::dense`.
 //! - [`convert`]: an identified discrete-time `pwa_core::PwaStateSpaceModel` to a continuous-time
 //!   [`PwaHybrid`] ([`discrete_to_hybrid`]) and back for one state basis ([`hybrid_to_discrete`]).
 //! - Failures are [`SimError`]s: tangency (Assumption 1), Zeno-like event storms, states outside
@@ -42,7 +42,6 @@ mod exact;
 pub mod examples;
 mod execution;
 pub mod input;
-pub mod matfun;
 mod pwa;
 mod rk;
 mod settings;

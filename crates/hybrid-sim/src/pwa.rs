@@ -4,7 +4,9 @@
 use ndarray::{Array2, ArrayView1, ArrayView2};
 use serde::{Deserialize, Serialize};
 
-use crate::{SimError, matfun};
+use pwa_core::dense;
+
+use crate::SimError;
 
 /// An affine mode `x' = A x + B u + c` (row-major storage).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -103,7 +105,7 @@ impl AffineMode {
         for i in n..m {
             aug[[i, i]] = 1.0;
         }
-        let l = matfun::logm(aug.view())? / dt;
+        let l = dense::logm(aug.view())? / dt;
         let a = (0..n * n).map(|k| l[[k / n, k % n]]).collect();
         let b = (0..n * p).map(|k| l[[k / p, n + k % p]]).collect();
         let c = (0..n).map(|i| l[[i, n + p]]).collect();
@@ -142,9 +144,9 @@ impl AffineMode {
     /// `dx = A x + B u + c`.
     pub fn eval(&self, x: &[f64], u: &[f64], dx: &mut [f64]) {
         dx.copy_from_slice(&self.c);
-        matfun::matvec_add_rm(self.n, self.n, &self.a, x, dx);
+        dense::mat_vec_add(self.n, self.n, &self.a, x, dx);
         if self.p > 0 {
-            matfun::matvec_add_rm(self.n, self.p, &self.b, u, dx);
+            dense::mat_vec_add(self.n, self.p, &self.b, u, dx);
         }
     }
 }
@@ -341,7 +343,7 @@ impl crate::HybridSystem for PwaHybrid {
         let g = &self.guards[mode][guard];
         let nt = g.reset_offset.len();
         out.copy_from_slice(&g.reset_offset);
-        matfun::matvec_add_rm(nt, x.len(), &g.reset_matrix, x, out);
+        dense::mat_vec_add(nt, x.len(), &g.reset_matrix, x, out);
     }
     fn reset_jacobian(&self, mode: usize, guard: usize, _x: &[f64], out: &mut [f64]) {
         out.copy_from_slice(&self.guards[mode][guard].reset_matrix)

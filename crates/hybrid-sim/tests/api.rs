@@ -1,12 +1,12 @@
 //! Builder, inputs, saltation matrices, settings and failure reports.
 
 use hybrid_sim::examples::{AERIAL, GROUND, HopperParams, hopper};
-use hybrid_sim::matfun::expm;
 use hybrid_sim::{
     AffineMode, ConstantInput, ExactFlow, FnSystem, HybridSystem, HyperplaneGuard, InputSignal,
     PiecewiseConstant, PiecewiseLinear, PwaHybrid, Rk45, SimError, SimSettings,
 };
 use ndarray::Array2;
+use pwa_core::dense::expm;
 
 fn params() -> HopperParams {
     let w = 2.0 * std::f64::consts::PI * 11.2;

@@ -38,6 +38,7 @@
 //! ```
 
 pub mod dataset;
+pub mod dense;
 pub mod error;
 pub mod io;
 pub mod model;

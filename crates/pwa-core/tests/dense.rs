@@ -1,9 +1,9 @@
-//! Matrix functions against closed forms and round trips.
+//! The dense module: matrix functions against closed forms and round trips, left inverses and
+//! kernels against their definitions.
 
-use hybrid_sim::AffineMode;
-use hybrid_sim::matfun::{expm, expm_integrals, logm, sqrtm};
 use ndarray::{Array2, array};
 use proptest::prelude::*;
+use pwa_core::dense::{self, expm, expm_integrals, left_inverse, logm, sqrtm};
 
 fn max_abs_diff(a: &Array2<f64>, b: &Array2<f64>) -> f64 {
     a.iter()
@@ -109,37 +109,17 @@ fn logm_closed_forms() {
 }
 
 #[test]
-fn zoh_round_trip_recovers_continuous_mode() {
-    // Hopper ground mode in mm units, sampled at 200 Hz.
-    let w0 = 2.0 * std::f64::consts::PI * 11.2;
-    let a = array![[0.0, 1.0], [-w0 * w0, -5.0]];
-    let b = array![[0.0], [1.0]];
-    let c = ndarray::arr1(&[0.0, -9810.0 + w0 * w0]);
-    let dt = 0.005;
-    // Discretize with the augmented exponential.
-    let mut aug = Array2::<f64>::zeros((4, 4));
-    for i in 0..2 {
-        for j in 0..2 {
-            aug[[i, j]] = a[[i, j]] * dt;
-        }
-        aug[[i, 2]] = b[[i, 0]] * dt;
-        aug[[i, 3]] = c[i] * dt;
-    }
-    let e = expm(aug.view()).unwrap();
-    let ad = Array2::from_shape_fn((2, 2), |(i, j)| e[[i, j]]);
-    let bd = Array2::from_shape_fn((2, 1), |(i, _)| e[[i, 2]]);
-    let gd = ndarray::Array1::from_shape_fn(2, |i| e[[i, 3]]);
-    let m = AffineMode::from_discrete_zoh(ad.view(), bd.view(), gd.view(), dt).unwrap();
-    let scale = [1.0, w0 * w0];
-    for i in 0..2 {
-        for j in 0..2 {
-            assert!(
-                (m.a()[i * 2 + j] - a[[i, j]]).abs() < 1e-9 * scale[i],
-                "A[{i},{j}]"
-            );
-        }
-        assert!((m.b()[i] - b[[i, 0]]).abs() < 1e-9 * scale[i].max(1.0));
-        assert!((m.c()[i] - c[i]).abs() < 1e-9 * (1.0 + c[i].abs()));
+fn rank_deficient_left_inverse_and_gauss_legendre() {
+    let err = left_inverse(array![[1.0, 2.0], [2.0, 4.0], [0.0, 0.0]].view()).unwrap_err();
+    assert!(err.to_string().contains("full column rank"), "{err}");
+    // Gauss-Legendre with m nodes integrates s^(2m-1) exactly on [0, 1].
+    for m in 1..10 {
+        let rule = dense::gauss_legendre(m);
+        let int: f64 = rule
+            .iter()
+            .map(|&(s, w)| w * s.powi(2 * m as i32 - 1))
+            .sum();
+        assert!((int - 1.0 / (2 * m) as f64).abs() < 1e-15, "m = {m}: {int}");
     }
 }
 
@@ -172,6 +152,31 @@ proptest! {
         // sqrtm squared.
         let r = sqrtm(m.view()).unwrap();
         prop_assert!(max_abs_diff(&r.dot(&r), &m) < tol);
+    }
+
+    /// `L C = I` for full-column-rank `C` (q >= n), and `L = C^-1` when square; the kernels
+    /// agree with ndarray's products.
+    #[test]
+    fn left_inverse_and_kernels(q in 1usize..5, n in 1usize..4, v in prop::collection::vec(-1.0f64..1.0, 16),
+                                x in prop::collection::vec(-1.0f64..1.0, 4)) {
+        prop_assume!(q >= n);
+        let mut c = Array2::from_shape_vec((q, n), v[..q * n].to_vec()).unwrap();
+        for i in 0..n { c[[i, i]] += 2.0; }
+        let l = left_inverse(c.view()).unwrap();
+        let eye = l.dot(&c);
+        prop_assert!(max_abs_diff(&eye, &Array2::eye(n)) < 1e-12, "{:?}", eye);
+        if q == n {
+            prop_assert!(max_abs_diff(&l, &invert(&c)) < 1e-12);
+        }
+        let cr: Vec<f64> = c.iter().copied().collect();
+        let mut y = vec![0.0; q];
+        dense::mat_vec(q, n, &cr, &x[..n], &mut y);
+        let want = c.dot(&ndarray::ArrayView1::from(&x[..n]));
+        for i in 0..q { prop_assert!((y[i] - want[i]).abs() < 1e-15); }
+        let mut z = vec![0.0; n];
+        dense::vec_mat(q, n, &y, &cr, &mut z);
+        let want = ndarray::ArrayView1::from(&y[..]).dot(&c);
+        for j in 0..n { prop_assert!((z[j] - want[j]).abs() < 1e-14); }
     }
 
     #[test]

@@ -1,75 +1,137 @@
-//! Dense functions of small square matrices: exponential, logarithm, square root, and the
-//! Van Loan integrals of `exp(A s)` against polynomials.
+//! Small dense linear algebra for the whole workspace: row-major kernels (products, LU with
+//! partial pivoting, inverses, left inverses), and functions of small square matrices
+//! (exponential, logarithm, square root, the Van Loan integrals of `exp(A s)` against
+//! polynomials), with `ndarray` wrappers.
 //!
-//! The matrices here are mode matrices of hybrid systems (n of 2 to ~20) and augmented matrices
-//! built from them. At that size a general linear-algebra library spends more time on dispatch and
-//! layout conversion than on arithmetic, so this module uses small hand-written row-major kernels
-//! (LU with partial pivoting, products) that are easy to audit. The public functions take and return
-//! `ndarray` arrays; the `*_rm` functions work on row-major slices for internal callers.
+//! The matrices here are mode matrices of hybrid systems (n of 2 to ~20), augmented matrices
+//! built from them, and small normal equations. At that size a general linear-algebra library
+//! (faer, which the workspace uses for large factorizations) spends more on dispatch and layout
+//! conversion than on the arithmetic, so this module uses hand-written row-major kernels that
+//! are easy to audit (see docs/dependencies.md). The `*_rm` functions and the kernels take
+//! row-major slices with explicit shapes (a shape mismatch is a programmer error and panics);
+//! the others take and return `ndarray` arrays and check shapes. Numerical failures (a singular
+//! matrix, no real logarithm, no convergence) are [`DenseError`]s.
 //!
-//! - [`expm`]: scaling and squaring with Pade approximants of degree 3, 5, 7, 9 or 13, chosen by the
-//!   1-norm as in Higham, "The scaling and squaring method for the matrix exponential revisited" (2005).
+//! - [`expm`]: scaling and squaring with Pade approximants of degree 3, 5, 7, 9 or 13, chosen by
+//!   the 1-norm as in Higham, "The scaling and squaring method for the matrix exponential
+//!   revisited" (2005).
 //! - [`sqrtm`]: scaled Denman-Beavers iteration (real arithmetic, principal square root).
-//! - [`logm`]: inverse scaling and squaring: repeated square roots until `||X - I||_1 <= 0.25`, then the
-//!   diagonal Pade approximant of `log(I + Y)` of degree 8 evaluated in partial fractions
-//!   (Gauss-Legendre nodes), scaled back by `2^k`. A real principal logarithm exists when no
-//!   eigenvalue lies on the closed negative real axis; otherwise an error is returned.
+//! - [`logm`]: inverse scaling and squaring: repeated square roots until `||X - I||_1 <= 0.25`,
+//!   then the diagonal Pade approximant of `log(I + Y)` of degree 8 evaluated in partial
+//!   fractions (Gauss-Legendre nodes), scaled back by `2^k`. A real principal logarithm exists
+//!   when no eigenvalue lies on the closed negative real axis; otherwise an error is returned.
 //! - [`expm_integrals`]: `Phi = exp(A h)` and `Gamma_k = int_0^h exp(A (h - s)) s^k / k! ds`,
 //!   `k = 0..=d`, from one exponential of the block matrix `[[A, I, 0..], [0, 0, I, ..], ..]`
 //!   (Van Loan 1978). With `u(s) = sum_k U_k s^k / k!`, the solution of `x' = A x + B u + c` is
 //!   `x(h) = Phi x(0) + Gamma_0 (B U_0 + c) + sum_{k>=1} Gamma_k B U_k`.
+//! - [`left_inverse`]: `(C^T C)^-1 C^T` of a full-column-rank `C`.
+//! - [`gauss_legendre`]: quadrature nodes and weights on `[0, 1]`.
+//!
+//! ```
+//! use ndarray::array;
+//! use pwa_core::dense;
+//! // exp of a nilpotent matrix, and the logarithm back.
+//! let e = dense::expm(array![[0.0, 1.0], [0.0, 0.0]].view()).unwrap();
+//! assert_eq!(e, array![[1.0, 1.0], [0.0, 1.0]]);
+//! let l = dense::logm(array![[2.0, 1.0], [0.0, 2.0]].view()).unwrap();
+//! assert!((l[[0, 0]] - 2f64.ln()).abs() < 1e-14 && (l[[0, 1]] - 0.5).abs() < 1e-14);
+//! // Row-major kernels: y = A x and a row vector times A.
+//! let a = [1.0, 2.0, 3.0, 4.0];
+//! let mut y = [0.0; 2];
+//! dense::mat_vec(2, 2, &a, &[1.0, 1.0], &mut y);
+//! assert_eq!(y, [3.0, 7.0]);
+//! dense::vec_mat(2, 2, &[1.0, 1.0], &a, &mut y);
+//! assert_eq!(y, [4.0, 6.0]);
+//! ```
 
 use ndarray::{Array2, ArrayView2};
 
-use crate::SimError;
+/// A dense computation failed: which function, and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("matrix function `{function}` failed: {reason}")]
+pub struct DenseError {
+    /// Function name (`expm`, `logm`, `sqrtm`, `solve`, `left_inverse`, ...).
+    pub function: &'static str,
+    /// Why.
+    pub reason: String,
+}
+
+fn fail(function: &'static str, reason: impl Into<String>) -> DenseError {
+    DenseError {
+        function,
+        reason: reason.into(),
+    }
+}
 
 // ---------------------------------------------------------------------------------------------
 // Row-major kernels.
 
-/// `c = a * b`, all `n x n` row-major.
-pub(crate) fn matmul_rm(n: usize, a: &[f64], b: &[f64], c: &mut [f64]) {
-    for i in 0..n {
-        for j in 0..n {
-            c[i * n + j] = 0.0;
-        }
-        for k in 0..n {
-            let aik = a[i * n + k];
-            if aik == 0.0 {
-                continue;
+/// `out = a b` for `a` of shape `r x k` and `b` of shape `k x c`.
+#[track_caller]
+pub fn mat_mul(r: usize, k: usize, c: usize, a: &[f64], b: &[f64], out: &mut [f64]) {
+    assert!(a.len() >= r * k && b.len() >= k * c && out.len() >= r * c);
+    for i in 0..r {
+        let row = &mut out[i * c..(i + 1) * c];
+        row.fill(0.0);
+        for l in 0..k {
+            let ail = a[i * k + l];
+            if ail != 0.0 {
+                let brow = &b[l * c..(l + 1) * c];
+                for j in 0..c {
+                    row[j] += ail * brow[j];
+                }
             }
-            for j in 0..n {
-                c[i * n + j] += aik * b[k * n + j];
+        }
+    }
+}
+
+/// `y = a x` for `a` of shape `rows x cols`.
+#[track_caller]
+pub fn mat_vec(rows: usize, cols: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
+    assert!(a.len() >= rows * cols && x.len() >= cols && y.len() >= rows);
+    for i in 0..rows {
+        y[i] = dot(&a[i * cols..(i + 1) * cols], &x[..cols]);
+    }
+}
+
+/// `y += a x` for `a` of shape `rows x cols`.
+#[track_caller]
+pub fn mat_vec_add(rows: usize, cols: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
+    assert!(a.len() >= rows * cols && x.len() >= cols && y.len() >= rows);
+    for i in 0..rows {
+        y[i] += dot(&a[i * cols..(i + 1) * cols], &x[..cols]);
+    }
+}
+
+/// `y = x a` for a row vector `x` (length `rows`) and `a` of shape `rows x cols`.
+#[track_caller]
+pub fn vec_mat(rows: usize, cols: usize, x: &[f64], a: &[f64], y: &mut [f64]) {
+    assert!(a.len() >= rows * cols && x.len() >= rows && y.len() >= cols);
+    y[..cols].fill(0.0);
+    for i in 0..rows {
+        let xi = x[i];
+        if xi != 0.0 {
+            for j in 0..cols {
+                y[j] += xi * a[i * cols + j];
             }
         }
     }
 }
 
-/// `y = a x` for `a` of shape `rows x cols` row-major.
-pub(crate) fn matvec_rm(rows: usize, cols: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
-    for i in 0..rows {
-        let mut s = 0.0;
-        let row = &a[i * cols..(i + 1) * cols];
-        for j in 0..cols {
-            s += row[j] * x[j];
-        }
-        y[i] = s;
-    }
+/// Dot product (over the shorter of the two slices).
+#[inline]
+pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// `y += a x` for `a` of shape `rows x cols` row-major.
-pub(crate) fn matvec_add_rm(rows: usize, cols: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
-    for i in 0..rows {
-        let mut s = 0.0;
-        let row = &a[i * cols..(i + 1) * cols];
-        for j in 0..cols {
-            s += row[j] * x[j];
-        }
-        y[i] += s;
-    }
+/// Euclidean norm.
+#[inline]
+pub fn norm2(a: &[f64]) -> f64 {
+    dot(a, a).sqrt()
 }
 
-/// Induced 1-norm (max column sum).
-pub(crate) fn norm1_rm(n: usize, a: &[f64]) -> f64 {
+/// Induced 1-norm (largest column sum) of an `n x n` matrix.
+pub fn norm1(n: usize, a: &[f64]) -> f64 {
     let mut best = 0.0f64;
     for j in 0..n {
         let mut s = 0.0;
@@ -81,7 +143,8 @@ pub(crate) fn norm1_rm(n: usize, a: &[f64]) -> f64 {
     best
 }
 
-fn identity(n: usize) -> Vec<f64> {
+/// The `n x n` identity.
+pub fn identity(n: usize) -> Vec<f64> {
     let mut m = vec![0.0; n * n];
     for i in 0..n {
         m[i * n + i] = 1.0;
@@ -126,13 +189,12 @@ fn lu_in_place(n: usize, a: &mut [f64]) -> Option<Vec<usize>> {
     Some(piv)
 }
 
-/// Solves `a X = b` for `X` (`n x m`, row-major); `b` is overwritten with `X`.
-pub(crate) fn solve_rm(n: usize, m: usize, a: &[f64], b: &mut [f64]) -> Result<(), SimError> {
+/// Solves `a X = b` for `X` (`n x m`, row-major) by LU with partial pivoting; `b` is
+/// overwritten with `X`.
+pub fn solve(n: usize, m: usize, a: &[f64], b: &mut [f64]) -> Result<(), DenseError> {
     let mut lu = a.to_vec();
-    let piv = lu_in_place(n, &mut lu).ok_or_else(|| SimError::MatFun {
-        function: "solve",
-        reason: "matrix is singular to working precision".into(),
-    })?;
+    let piv = lu_in_place(n, &mut lu)
+        .ok_or_else(|| fail("solve", "matrix is singular to working precision"))?;
     // Apply the row permutation.
     let orig = b.to_vec();
     for i in 0..n {
@@ -157,16 +219,20 @@ pub(crate) fn solve_rm(n: usize, m: usize, a: &[f64], b: &mut [f64]) -> Result<(
     Ok(())
 }
 
-fn inverse_rm(n: usize, a: &[f64], function: &'static str) -> Result<Vec<f64>, SimError> {
+/// Inverse of an `n x n` matrix.
+pub fn inverse(n: usize, a: &[f64]) -> Result<Vec<f64>, DenseError> {
     let mut x = identity(n);
-    solve_rm(n, n, a, &mut x).map_err(|_| SimError::MatFun {
-        function,
-        reason: "singular matrix met during the iteration".into(),
-    })?;
+    solve(n, n, a, &mut x)
+        .map_err(|_| fail("inverse", "matrix is singular to working precision"))?;
     Ok(x)
 }
 
-fn det_rm(n: usize, a: &[f64]) -> f64 {
+fn inverse_in(n: usize, a: &[f64], function: &'static str) -> Result<Vec<f64>, DenseError> {
+    inverse(n, a).map_err(|_| fail(function, "singular matrix met during the iteration"))
+}
+
+/// Determinant of an `n x n` matrix (0 when LU meets an exactly singular pivot).
+pub fn det(n: usize, a: &[f64]) -> f64 {
     let mut lu = a.to_vec();
     match lu_in_place(n, &mut lu) {
         None => 0.0,
@@ -197,14 +263,11 @@ fn det_rm(n: usize, a: &[f64]) -> f64 {
     }
 }
 
-fn check_finite(a: &[f64], function: &'static str) -> Result<(), SimError> {
+fn check_finite(a: &[f64], function: &'static str) -> Result<(), DenseError> {
     if a.iter().all(|v| v.is_finite()) {
         Ok(())
     } else {
-        Err(SimError::MatFun {
-            function,
-            reason: "matrix has a NaN or infinite entry".into(),
-        })
+        Err(fail(function, "matrix has a NaN or infinite entry"))
     }
 }
 
@@ -261,16 +324,16 @@ fn pade_coefficients(m: usize) -> &'static [f64] {
 }
 
 /// Matrix exponential of an `n x n` row-major matrix (Higham 2005 scaling and squaring).
-pub fn expm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, SimError> {
+pub fn expm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, DenseError> {
     assert_eq!(a.len(), n * n, "expm_rm: slice length is not n*n");
     check_finite(a, "expm")?;
     if n == 0 {
         return Ok(Vec::new());
     }
-    let nrm = norm1_rm(n, a);
+    let nrm = norm1(n, a);
     let eye = identity(n);
     let mut a2 = vec![0.0; n * n];
-    matmul_rm(n, a, a, &mut a2);
+    mat_mul(n, n, n, a, a, &mut a2);
     let mut tmp = vec![0.0; n * n];
     for &(m, theta) in &THETA {
         if nrm <= theta {
@@ -279,7 +342,7 @@ pub fn expm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, SimError> {
             let mut pows = vec![eye.clone(), a2.clone()];
             while pows.len() < m.div_ceil(2) {
                 let last = pows.last().expect("non-empty");
-                matmul_rm(n, last, &a2, &mut tmp);
+                mat_mul(n, n, n, last, &a2, &mut tmp);
                 pows.push(tmp.clone());
             }
             let mut u_inner = vec![0.0; n * n];
@@ -291,7 +354,7 @@ pub fn expm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, SimError> {
                 }
             }
             let mut u = vec![0.0; n * n];
-            matmul_rm(n, a, &u_inner, &mut u);
+            mat_mul(n, n, n, a, &u_inner, &mut u);
             return pade_solve(n, &u, &v);
         }
     }
@@ -306,9 +369,9 @@ pub fn expm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, SimError> {
     let scale2 = scale * scale;
     let a2s: Vec<f64> = a2.iter().map(|v| v * scale2).collect();
     let mut a4 = vec![0.0; n * n];
-    matmul_rm(n, &a2s, &a2s, &mut a4);
+    mat_mul(n, n, n, &a2s, &a2s, &mut a4);
     let mut a6 = vec![0.0; n * n];
-    matmul_rm(n, &a4, &a2s, &mut a6);
+    mat_mul(n, n, n, &a4, &a2s, &mut a6);
     let b = pade_coefficients(13);
     let mut w1 = vec![0.0; n * n];
     let mut z1 = vec![0.0; n * n];
@@ -320,44 +383,33 @@ pub fn expm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, SimError> {
         w2[i] = b[7] * a6[i] + b[5] * a4[i] + b[3] * a2s[i] + b[1] * eye[i];
         z2[i] = b[6] * a6[i] + b[4] * a4[i] + b[2] * a2s[i] + b[0] * eye[i];
     }
-    matmul_rm(n, &a6, &w1, &mut tmp);
+    mat_mul(n, n, n, &a6, &w1, &mut tmp);
     for i in 0..n * n {
         tmp[i] += w2[i];
     }
     let mut u = vec![0.0; n * n];
-    matmul_rm(n, &sa, &tmp, &mut u);
-    matmul_rm(n, &a6, &z1, &mut tmp);
+    mat_mul(n, n, n, &sa, &tmp, &mut u);
+    mat_mul(n, n, n, &a6, &z1, &mut tmp);
     let v: Vec<f64> = (0..n * n).map(|i| tmp[i] + z2[i]).collect();
     let mut r = pade_solve(n, &u, &v)?;
     for _ in 0..s {
-        matmul_rm(n, &r, &r, &mut tmp);
+        mat_mul(n, n, n, &r, &r, &mut tmp);
         std::mem::swap(&mut r, &mut tmp);
     }
-    check_finite(&r, "expm").map_err(|_| SimError::MatFun {
-        function: "expm",
-        reason: "result overflows".into(),
-    })?;
+    check_finite(&r, "expm").map_err(|_| fail("expm", "result overflows"))?;
     Ok(r)
 }
 
-fn pade_solve(n: usize, u: &[f64], v: &[f64]) -> Result<Vec<f64>, SimError> {
+fn pade_solve(n: usize, u: &[f64], v: &[f64]) -> Result<Vec<f64>, DenseError> {
     let q: Vec<f64> = (0..n * n).map(|i| v[i] - u[i]).collect();
     let mut p: Vec<f64> = (0..n * n).map(|i| v[i] + u[i]).collect();
-    solve_rm(n, n, &q, &mut p).map_err(|_| SimError::MatFun {
-        function: "expm",
-        reason: "Pade denominator is singular".into(),
-    })?;
+    solve(n, n, &q, &mut p).map_err(|_| fail("expm", "Pade denominator is singular"))?;
     Ok(p)
 }
 
 /// Matrix exponential `exp(A)` of a small square matrix.
 ///
-/// ```
-/// use ndarray::array;
-/// let e = hybrid_sim::matfun::expm(array![[0.0, 1.0], [0.0, 0.0]].view()).unwrap();
-/// assert!((e[[0, 1]] - 1.0).abs() < 1e-15 && (e[[0, 0]] - 1.0).abs() < 1e-15);
-/// ```
-pub fn expm(a: ArrayView2<'_, f64>) -> Result<Array2<f64>, SimError> {
+pub fn expm(a: ArrayView2<'_, f64>) -> Result<Array2<f64>, DenseError> {
     let n = square(a, "expm")?;
     let v = expm_rm(n, &to_rm(a))?;
     Ok(Array2::from_shape_vec((n, n), v).expect("shape"))
@@ -370,7 +422,7 @@ pub fn expm_integrals_rm(
     a: &[f64],
     h: f64,
     degree: usize,
-) -> Result<(Vec<f64>, Vec<Vec<f64>>), SimError> {
+) -> Result<(Vec<f64>, Vec<Vec<f64>>), DenseError> {
     assert_eq!(a.len(), n * n, "expm_integrals_rm: slice length is not n*n");
     let blocks = degree + 2;
     let big = n * blocks;
@@ -415,12 +467,13 @@ pub fn expm_integrals(
     a: ArrayView2<'_, f64>,
     h: f64,
     degree: usize,
-) -> Result<(Array2<f64>, Vec<Array2<f64>>), SimError> {
+) -> Result<(Array2<f64>, Vec<Array2<f64>>), DenseError> {
     let n = square(a, "expm_integrals")?;
     if !h.is_finite() {
-        return Err(SimError::InvalidArgument(format!(
-            "expm_integrals: step h = {h} is not finite"
-        )));
+        return Err(fail(
+            "expm_integrals",
+            format!("step h = {h} is not finite"),
+        ));
     }
     let (phi, g) = expm_integrals_rm(n, &to_rm(a), h, degree)?;
     Ok((
@@ -435,7 +488,7 @@ pub fn expm_integrals(
 // Square root and logarithm.
 
 /// Principal square root by the scaled Denman-Beavers iteration (row-major).
-pub fn sqrtm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, SimError> {
+pub fn sqrtm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, DenseError> {
     assert_eq!(a.len(), n * n, "sqrtm_rm: slice length is not n*n");
     check_finite(a, "sqrtm")?;
     let mut y = a.to_vec();
@@ -443,10 +496,10 @@ pub fn sqrtm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, SimError> {
     let mut scaling = true;
     let mut prev_diff = f64::INFINITY;
     for _ in 0..100 {
-        let yi = inverse_rm(n, &y, "sqrtm")?;
-        let zi = inverse_rm(n, &z, "sqrtm")?;
+        let yi = inverse_in(n, &y, "sqrtm")?;
+        let zi = inverse_in(n, &z, "sqrtm")?;
         let gamma = if scaling {
-            let d = (det_rm(n, &y) * det_rm(n, &z)).abs();
+            let d = (det(n, &y) * det(n, &z)).abs();
             if d > 0.0 && d.is_finite() {
                 d.powf(-1.0 / (2.0 * n as f64))
             } else {
@@ -477,28 +530,29 @@ pub fn sqrtm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, SimError> {
         prev_diff = diff;
         if diff <= 1e-15 * size || stagnates {
             // One more unscaled step polishes the result.
-            let zi = inverse_rm(n, &z, "sqrtm")?;
+            let zi = inverse_in(n, &z, "sqrtm")?;
             for i in 0..n * n {
                 y[i] = 0.5 * (y[i] + zi[i]);
             }
             return Ok(y);
         }
     }
-    Err(SimError::MatFun {
-        function: "sqrtm",
-        reason: "Denman-Beavers iteration did not converge (eigenvalue on or near the closed negative real axis?)".into(),
-    })
+    Err(fail(
+        "sqrtm",
+        "Denman-Beavers iteration did not converge (eigenvalue on or near the closed negative real axis?)",
+    ))
 }
 
 /// Principal square root of a small square matrix with no eigenvalue on the closed negative real axis.
-pub fn sqrtm(a: ArrayView2<'_, f64>) -> Result<Array2<f64>, SimError> {
+pub fn sqrtm(a: ArrayView2<'_, f64>) -> Result<Array2<f64>, DenseError> {
     let n = square(a, "sqrtm")?;
     let v = sqrtm_rm(n, &to_rm(a))?;
     Ok(Array2::from_shape_vec((n, n), v).expect("shape"))
 }
 
-/// Gauss-Legendre nodes and weights on [0, 1] (Newton on the Legendre polynomial).
-fn gauss_legendre_01(m: usize) -> Vec<(f64, f64)> {
+/// The `m`-point Gauss-Legendre rule on `[0, 1]` as `(node, weight)` pairs, nodes increasing
+/// (Newton on the Legendre polynomial); exact for polynomials of degree `2 m - 1`.
+pub fn gauss_legendre(m: usize) -> Vec<(f64, f64)> {
     let mut out = Vec::with_capacity(m);
     for i in 0..m {
         let mut x = (std::f64::consts::PI * (i as f64 + 0.75) / (m as f64 + 0.5)).cos();
@@ -524,7 +578,7 @@ fn gauss_legendre_01(m: usize) -> Vec<(f64, f64)> {
 }
 
 /// Principal matrix logarithm (row-major), see [`logm`].
-pub fn logm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, SimError> {
+pub fn logm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, DenseError> {
     assert_eq!(a.len(), n * n, "logm_rm: slice length is not n*n");
     check_finite(a, "logm")?;
     if n == 0 {
@@ -537,35 +591,28 @@ pub fn logm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, SimError> {
         for i in 0..n {
             dev[i * n + i] -= 1.0;
         }
-        if norm1_rm(n, &dev) <= 0.25 {
+        if norm1(n, &dev) <= 0.25 {
             x = dev;
             break;
         }
         if k >= 64 {
-            return Err(SimError::MatFun {
-                function: "logm",
-                reason: "square roots do not approach the identity".into(),
-            });
+            return Err(fail("logm", "square roots do not approach the identity"));
         }
-        x = sqrtm_rm(n, &x).map_err(|e| SimError::MatFun {
-            function: "logm",
-            reason: format!("no real principal logarithm: {e}"),
-        })?;
+        x = sqrtm_rm(n, &x)
+            .map_err(|e| fail("logm", format!("no real principal logarithm: {e}")))?;
         k += 1;
     }
     // r(X) = sum_j w_j X (I + x_j X)^{-1}  (diagonal Pade approximant of degree 8).
     let mut r = vec![0.0; n * n];
-    for (node, w) in gauss_legendre_01(8) {
+    for (node, w) in gauss_legendre(8) {
         let mut q = identity(n);
         for i in 0..n * n {
             q[i] += node * x[i];
         }
         // Solve Q^T Y^T = X^T, i.e. Y = X Q^{-1}; X and Q commute, so X Q^{-1} = Q^{-1} X.
         let mut y = x.clone();
-        solve_rm(n, n, &q, &mut y).map_err(|_| SimError::MatFun {
-            function: "logm",
-            reason: "singular matrix in the Pade approximant".into(),
-        })?;
+        solve(n, n, &q, &mut y)
+            .map_err(|_| fail("logm", "singular matrix in the Pade approximant"))?;
         for i in 0..n * n {
             r[i] += w * y[i];
         }
@@ -581,31 +628,62 @@ pub fn logm_rm(n: usize, a: &[f64]) -> Result<Vec<f64>, SimError> {
 /// Principal matrix logarithm of a small square matrix.
 ///
 /// Requires no eigenvalue on the closed negative real axis (then the principal logarithm is real);
-/// otherwise returns [`SimError::MatFun`]. Used to turn a discrete-time mode `x+ = Ad x` with sample
+/// otherwise returns a [`DenseError`]. Used to turn a discrete-time mode `x+ = Ad x` with sample
 /// period `dt` into `x' = A x` with `A = logm(Ad) / dt`.
-///
-/// ```
-/// use ndarray::array;
-/// let l = hybrid_sim::matfun::logm(array![[2.0, 1.0], [0.0, 2.0]].view()).unwrap();
-/// assert!((l[[0, 0]] - 2f64.ln()).abs() < 1e-14 && (l[[0, 1]] - 0.5).abs() < 1e-14);
-/// ```
-pub fn logm(a: ArrayView2<'_, f64>) -> Result<Array2<f64>, SimError> {
+pub fn logm(a: ArrayView2<'_, f64>) -> Result<Array2<f64>, DenseError> {
     let n = square(a, "logm")?;
     let v = logm_rm(n, &to_rm(a))?;
     Ok(Array2::from_shape_vec((n, n), v).expect("shape"))
 }
 
-fn square(a: ArrayView2<'_, f64>, function: &'static str) -> Result<usize, SimError> {
+fn square(a: ArrayView2<'_, f64>, function: &'static str) -> Result<usize, DenseError> {
     let (r, c) = a.dim();
     if r != c {
-        return Err(SimError::MatFun {
-            function,
-            reason: format!("matrix is {r} x {c}, not square"),
-        });
+        return Err(fail(function, format!("matrix is {r} x {c}, not square")));
     }
     Ok(r)
 }
 
 fn to_rm(a: ArrayView2<'_, f64>) -> Vec<f64> {
     a.iter().copied().collect()
+}
+
+/// Left inverse `(C^T C)^-1 C^T` (`n x q`, row-major) of a full-column-rank `C` (`q x n`,
+/// row-major), by LU on the `n x n` normal equations. Errors when `C^T C` is singular relative
+/// to its largest entry (rank below `n`).
+pub fn left_inverse_rm(q: usize, n: usize, c: &[f64]) -> Result<Vec<f64>, DenseError> {
+    assert!(
+        c.len() >= q * n,
+        "left_inverse_rm: slice shorter than q * n"
+    );
+    check_finite(&c[..q * n], "left_inverse")?;
+    let mut ctc = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..n {
+            ctc[i * n + j] = (0..q).map(|r| c[r * n + i] * c[r * n + j]).sum();
+        }
+    }
+    let scale = ctc.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let mut lu = ctc.clone();
+    let rank_deficient = match lu_in_place(n, &mut lu) {
+        None => true,
+        Some(_) => (0..n).any(|i| lu[i * n + i].abs() <= 1e-13 * scale),
+    };
+    if n == 0 || rank_deficient {
+        return Err(fail(
+            "left_inverse",
+            format!("the {q} x {n} matrix does not have full column rank"),
+        ));
+    }
+    // C^T, n x q, then solve (C^T C) X = C^T.
+    let mut x: Vec<f64> = (0..n * q).map(|k| c[(k % q) * n + k / q]).collect();
+    solve(n, q, &ctc, &mut x)?;
+    Ok(x)
+}
+
+/// Left inverse `(C^T C)^-1 C^T` of a full-column-rank `C`, see [`left_inverse_rm`].
+pub fn left_inverse(c: ArrayView2<'_, f64>) -> Result<Array2<f64>, DenseError> {
+    let (q, n) = c.dim();
+    let v = left_inverse_rm(q, n, &to_rm(c))?;
+    Ok(Array2::from_shape_vec((n, q), v).expect("shape"))
 }
