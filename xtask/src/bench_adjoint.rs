@@ -15,7 +15,7 @@ use hybrid_adjoint::{
     pwa_gradient,
 };
 use hybrid_sim::examples::{GROUND, HopperParams, hopper};
-use hybrid_sim::{ExactFlow, Execution, SimSettings};
+use hybrid_sim::{ExactFlow, Execution, Integrator, SimSettings, Start};
 
 /// Options of this task.
 #[derive(clap::Args, Debug)]
@@ -68,16 +68,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let model = SimExact::new(sys.clone(), SimSettings::default())?;
 
     // --- 1. gradient vs forward ---
-    let mut flow = ExactFlow::new(&sys, SimSettings::default())?;
+    let mut flow = ExactFlow::new(SimSettings::default())?;
     let mut exec = Execution::default();
-    flow.simulate_into(&input, GROUND, t0, &x0, tf, &mut exec)?;
+    flow.simulate_into(&sys, &input, &Start::new(GROUND, t0, &x0), tf, &mut exec)?;
     println!(
         "hopper window: {} transitions ({} segments), 20 piecewise-constant inputs",
         exec.events.len(),
         exec.segments.len()
     );
     let t_fwd = median_time(args.reps, args.batches, || {
-        flow.simulate_into(&input, GROUND, t0, &x0, tf, &mut exec)
+        flow.simulate_into(&sys, &input, &Start::new(GROUND, t0, &x0), tf, &mut exec)
             .unwrap();
     });
     let mut tr = Trajectory::default();

@@ -12,7 +12,7 @@
 use std::time::Instant;
 
 use hybrid_sim::examples::{GROUND, HopperParams, hopper, hopper_reference};
-use hybrid_sim::{ExactFlow, Execution, PiecewiseConstant, Rk45, SimSettings};
+use hybrid_sim::{ExactFlow, Execution, Integrator, PiecewiseConstant, Rk45, SimSettings, Start};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -191,18 +191,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
 
     // Exact flow.
-    let mut exact = ExactFlow::new(&sys, settings.clone())?;
+    let mut exact = ExactFlow::new(settings.clone())?;
     let mut exec = Execution::new();
     let (best, cpu) = time_best(args.repeats, || {
         for c in &cases {
-            let _ = exact.simulate_into(&c.input, GROUND, 0.0, &c.x0, horizon, &mut exec);
+            let _ = exact.simulate_into(
+                &sys,
+                &c.input,
+                &Start::new(GROUND, 0.0, &c.x0),
+                horizon,
+                &mut exec,
+            );
         }
     });
     let runs: Vec<_> = cases
         .iter()
         .map(|c| {
             exact
-                .simulate(&c.input, GROUND, 0.0, &c.x0, horizon)
+                .simulate(&sys, &c.input, &Start::new(GROUND, 0.0, &c.x0), horizon)
                 .map_err(|e| e.to_string())
         })
         .collect();
@@ -222,13 +228,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut rk = Rk45::new(s)?;
         let (best, cpu) = time_best(args.repeats, || {
             for c in &cases {
-                let _ = rk.simulate_into(&sys, &c.input, GROUND, 0.0, &c.x0, horizon, &mut exec);
+                let _ = rk.simulate_into(
+                    &sys,
+                    &c.input,
+                    &Start::new(GROUND, 0.0, &c.x0),
+                    horizon,
+                    &mut exec,
+                );
             }
         });
         let runs: Vec<_> = cases
             .iter()
             .map(|c| {
-                rk.simulate(&sys, &c.input, GROUND, 0.0, &c.x0, horizon)
+                rk.simulate(&sys, &c.input, &Start::new(GROUND, 0.0, &c.x0), horizon)
                     .map_err(|e| e.to_string())
             })
             .collect();

@@ -18,7 +18,7 @@ use hybrid_adjoint::{
     BoundMap, BoxBounds, ExtremizeFinal, FinalCost, ForwardModel, OptimSettings, SimExact, Solver,
     Trajectory, Window,
 };
-use hybrid_sim::{ExactFlow, PiecewiseConstant, PwaHybrid, SimSettings};
+use hybrid_sim::{ExactFlow, Integrator, PiecewiseConstant, PwaHybrid, SimSettings, Start};
 use ndarray::{Array1, Array2, ArrayView1};
 use pwa_core::PwaStateSpaceModel;
 use rayon::prelude::*;
@@ -243,6 +243,7 @@ fn adj_ctx(ctx: String) -> impl FnOnce(hybrid_adjoint::AdjointError) -> HopperEr
 /// Height of the true model at each sample time under held inputs `u` (one per piece).
 fn true_heights(
     sim: &mut ExactFlow,
+    sys: &PwaHybrid,
     x0: &[f64],
     u: &[f64],
     dt: f64,
@@ -251,7 +252,12 @@ fn true_heights(
 ) -> Result<Vec<[f64; 2]>> {
     let input = PiecewiseConstant::uniform(1, 0.0, dt, u.to_vec()).map_err(sim_ctx(ctx.into()))?;
     let exec = sim
-        .simulate(&input, GROUND, 0.0, x0, n_samples as f64 * dt)
+        .simulate(
+            sys,
+            &input,
+            &Start::new(GROUND, 0.0, x0),
+            n_samples as f64 * dt,
+        )
         .map_err(sim_ctx(ctx.into()))?;
     let mut out = Vec::with_capacity(n_samples + 1);
     for j in 0..=n_samples {
@@ -325,15 +331,15 @@ pub fn run_control(
                 let ctx = format!("segment (trial {}, sample {})", st.trial, st.sample);
                 let tt = &data.truth[st.trial];
                 let x0 = tt.states[st.sample];
-                let mut tsim = ExactFlow::new(&truth_sys, SimSettings::default())
-                    .map_err(sim_ctx(ctx.clone()))?;
+                let mut tsim =
+                    ExactFlow::new(SimSettings::default()).map_err(sim_ctx(ctx.clone()))?;
                 let fwd = SimExact::new(plant.hybrid.clone(), SimSettings::default())
                     .map_err(adj_ctx(ctx.clone()))?;
                 let (m0, z0) = plant.state_from_output(&x0);
                 // Prediction under the nominal input.
                 let np = cfg.prediction_samples;
                 let u_pred = tt.input.zoh_values(st.sample, dt, np);
-                let yt = true_heights(&mut tsim, &x0, &u_pred, dt, np, &ctx)?;
+                let yt = true_heights(&mut tsim, &truth_sys, &x0, &u_pred, dt, np, &ctx)?;
                 let yi = identified_outputs(&plant, &fwd, m0, &z0, &u_pred, dt, &ctx)?;
                 let height_error_mm = yi.iter().zip(&yt).map(|(a, b)| a[0] - b[0]).collect();
                 let velocity_error_mm_s = yi.iter().zip(&yt).map(|(a, b)| a[1] - b[1]).collect();
@@ -385,8 +391,8 @@ pub fn run_control(
                 };
                 let iterations = res.optim.iterations as usize;
                 let status = format!("{:?}", res.optim.status);
-                let nom_t = true_heights(&mut tsim, &x0, &u_nom, dt, nc, &ctx)?[nc][0];
-                let opt_t = true_heights(&mut tsim, &x0, &u_opt, dt, nc, &ctx)?[nc][0];
+                let nom_t = true_heights(&mut tsim, &truth_sys, &x0, &u_nom, dt, nc, &ctx)?[nc][0];
+                let opt_t = true_heights(&mut tsim, &truth_sys, &x0, &u_opt, dt, nc, &ctx)?[nc][0];
                 Ok(SegmentResult {
                     start: st,
                     height_error_mm,

@@ -6,7 +6,9 @@
 //! every sample, as on a digitally controlled robot). Each trial starts at rest in the air at
 //! a random height and is simulated exactly ([`hybrid_sim::ExactFlow`]).
 
-use hybrid_sim::{ExactFlow, HybridSystem, PiecewiseConstant, PwaHybrid, SimSettings};
+use hybrid_sim::{
+    ExactFlow, HybridSystem, Integrator, PiecewiseConstant, PwaHybrid, SimSettings, Start,
+};
 use ndarray::Array2;
 use pwa_core::{Dataset, Trial};
 use rand::{Rng, SeedableRng};
@@ -221,6 +223,7 @@ impl HopperData {
 
 fn simulate_trial(
     sim: &mut ExactFlow,
+    sys: &PwaHybrid,
     input: &NominalInput,
     h0: f64,
     cfg: &DataConfig,
@@ -228,7 +231,7 @@ fn simulate_trial(
     let (dt, t_len) = (cfg.dt(), cfg.samples_per_trial);
     let u = PiecewiseConstant::uniform(1, 0.0, dt, input.zoh_values(0, dt, t_len))?;
     let t_end = (t_len - 1) as f64 * dt;
-    let exec = sim.simulate(&u, AERIAL, 0.0, &[h0, 0.0], t_end)?;
+    let exec = sim.simulate(sys, &u, &Start::new(AERIAL, 0.0, &[h0, 0.0]), t_end)?;
     let samples = exec.sample(cfg.rate_hz);
     if samples.t.len() != t_len {
         return Err(hybrid_sim::SimError::InvalidArgument(format!(
@@ -256,11 +259,10 @@ pub fn generate(params: &HopperParams, cfg: &DataConfig) -> Result<HopperData> {
         .map(|k| -> Result<(Trial, TrialTruth)> {
             let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
             rng.set_stream(k as u64);
-            let mut sim =
-                ExactFlow::new(&sys, SimSettings::default()).map_err(|e| HopperError::Sim {
-                    context: format!("trial {k}"),
-                    source: e,
-                })?;
+            let mut sim = ExactFlow::new(SimSettings::default()).map_err(|e| HopperError::Sim {
+                context: format!("trial {k}"),
+                source: e,
+            })?;
             let mut redraws = 0;
             let (input, h0, states, modes) = loop {
                 let input = NominalInput {
@@ -272,7 +274,7 @@ pub fn generate(params: &HopperParams, cfg: &DataConfig) -> Result<HopperData> {
                 };
                 let h0 =
                     l + rng.random_range(cfg.drop_height_range_mm[0]..=cfg.drop_height_range_mm[1]);
-                match simulate_trial(&mut sim, &input, h0, cfg) {
+                match simulate_trial(&mut sim, &sys, &input, h0, cfg) {
                     Ok((s, m)) => break (input, h0, s, m),
                     Err(e) if redraws >= 20 => {
                         return Err(HopperError::Sim {

@@ -4,7 +4,7 @@ use hopper_model::{
     ConvertOptions, HopperParams, discrete_to_hybrid, discretize_zoh, hybrid_to_discrete,
     true_system,
 };
-use hybrid_sim::{ExactFlow, PiecewiseConstant, PwaHybrid, SimSettings};
+use hybrid_sim::{ExactFlow, Integrator, PiecewiseConstant, PwaHybrid, SimSettings, Start};
 use ndarray::{Array1, Array2, array};
 use proptest::prelude::*;
 use pwa_core::{Partition, PartitionDomain, PwaStateSpaceModel, StateSpaceSubmodel};
@@ -83,10 +83,10 @@ fn discretization_matches_simulation() {
     let (ad, bd, gd) = discretize_zoh(&sys.modes()[0], dt).unwrap();
     let x0 = array![-1.5, 40.0];
     let u = 7.0;
-    let mut sim = ExactFlow::new(&sys, SimSettings::default()).unwrap();
+    let mut sim = ExactFlow::new(SimSettings::default()).unwrap();
     let inp = PiecewiseConstant::uniform(1, 0.0, dt, vec![u]).unwrap();
     let exec = sim
-        .simulate(&inp, 0, 0.0, x0.as_slice().unwrap(), dt)
+        .simulate(&sys, &inp, &Start::new(0, 0.0, x0.as_slice().unwrap()), dt)
         .unwrap();
     let want = ad.dot(&x0) + bd.column(0).mapv(|b| b * u) + &gd;
     let (_, got) = exec.final_state().unwrap();

@@ -1,7 +1,7 @@
 //! The true hopper against closed forms.
 
 use hopper_model::{AERIAL, GROUND, HopperParams, true_system};
-use hybrid_sim::{ConstantInput, ExactFlow, SimSettings};
+use hybrid_sim::{ConstantInput, ExactFlow, Integrator, SimSettings, Start};
 
 #[test]
 fn ground_mode_oscillates_at_the_natural_frequency() {
@@ -14,13 +14,12 @@ fn ground_mode_oscillates_at_the_natural_frequency() {
     let w = 2.0 * std::f64::consts::PI * 11.2;
     let heq = p.rest_length_mm - 9810.0 / (w * w);
     let a = 0.5;
-    let mut sim = ExactFlow::new(&sys, SimSettings::default()).unwrap();
+    let mut sim = ExactFlow::new(SimSettings::default()).unwrap();
     let exec = sim
         .simulate(
+            &sys,
             &ConstantInput::new(vec![0.0]),
-            GROUND,
-            0.0,
-            &[heq - a, 0.0],
+            &Start::new(GROUND, 0.0, &[heq - a, 0.0]),
             0.3,
         )
         .unwrap();
@@ -44,13 +43,12 @@ fn damped_ground_mode_matches_the_closed_form() {
     let f = 2.0;
     let heq = p.static_height_mm() + 1000.0 * f / (p.mass_kg * w * w);
     let a = 0.8;
-    let mut sim = ExactFlow::new(&sys, SimSettings::default()).unwrap();
+    let mut sim = ExactFlow::new(SimSettings::default()).unwrap();
     let exec = sim
         .simulate(
+            &sys,
             &ConstantInput::new(vec![f]),
-            GROUND,
-            0.0,
-            &[heq - a, 0.0],
+            &Start::new(GROUND, 0.0, &[heq - a, 0.0]),
             0.2,
         )
         .unwrap();
@@ -78,9 +76,14 @@ fn free_flight_is_a_parabola_and_lands_at_the_rest_length() {
     let sys = true_system(&p).unwrap();
     let (h0, v0, f) = (20.0, 150.0, 3.0);
     let acc = 1000.0 * f / p.mass_kg - 1000.0 * p.gravity;
-    let mut sim = ExactFlow::new(&sys, SimSettings::default()).unwrap();
+    let mut sim = ExactFlow::new(SimSettings::default()).unwrap();
     let exec = sim
-        .simulate(&ConstantInput::new(vec![f]), AERIAL, 0.0, &[h0, v0], 0.5)
+        .simulate(
+            &sys,
+            &ConstantInput::new(vec![f]),
+            &Start::new(AERIAL, 0.0, &[h0, v0]),
+            0.5,
+        )
         .unwrap();
     // Landing: h0 + v0 t + acc t^2 / 2 = l, the later root.
     let l = p.rest_length_mm;

@@ -618,7 +618,7 @@ pub struct ParamGradient {
 /// ```
 /// use hybrid_adjoint::{AffineEntry, AffineParams, GeneralSettings, ParamAugmented, ParamGradient,
 ///     system_param_gradient};
-/// use hybrid_sim::{AffineMode, ConstantInput, PwaHybrid, Rk45, SimSettings};
+/// use hybrid_sim::{AffineMode, ConstantInput, Integrator, PwaHybrid, Rk45, SimSettings, Start};
 /// // x' = a x with theta = a: x(T) = x0 e^{aT}, so dx(T)/da = T x(T).
 /// let mut sys = PwaHybrid::new(0);
 /// sys.add_mode(AffineMode::from_rows(1, 0, vec![-0.5], vec![], vec![0.0]).unwrap()).unwrap();
@@ -627,7 +627,7 @@ pub struct ParamGradient {
 /// let none = ConstantInput::new(vec![]);
 /// let x0 = aug.initial_state(&[2.0], &[-0.5]).unwrap();
 /// let exec = Rk45::new(SimSettings::with_tolerances(1e-12, 1e-14)).unwrap()
-///     .simulate(&aug, &none, 0, 0.0, &x0, 1.0).unwrap();
+///     .simulate(&aug, &none, &Start::new(0, 0.0, &x0), 1.0).unwrap();
 /// let mut g = ParamGradient::default();
 /// system_param_gradient(&aug, &exec, &none, &[1.0], &GeneralSettings::default(), &mut g).unwrap();
 /// let xt = 2.0 * (-0.5f64).exp();

@@ -11,6 +11,7 @@ use crate::dense::{dot, expm_into, expm_scratch_len, mat_vec, norm1};
 use crate::error::AdjointError;
 use crate::signal::InputSignal;
 use crate::system::{AffineModes, PwaSpec, Trajectory, Transition};
+use hybrid_sim::{Integrator, Start};
 
 /// A forward model: simulates an execution for an input signal.
 pub trait ForwardModel: Send + Sync {
@@ -554,7 +555,7 @@ impl SimExact {
         sys: hybrid_sim::PwaHybrid,
         settings: hybrid_sim::SimSettings,
     ) -> Result<Self, AdjointError> {
-        let flow = hybrid_sim::ExactFlow::new(&sys, settings)
+        let flow = hybrid_sim::ExactFlow::new(settings)
             .map_err(|e| AdjointError::Simulation(e.to_string()))?;
         Ok(Self {
             sys,
@@ -571,7 +572,7 @@ impl SimExact {
         input: &dyn InputSignal,
     ) -> Result<hybrid_sim::Execution, AdjointError> {
         let mut g = self.flow.lock().unwrap_or_else(|e| e.into_inner());
-        g.0.simulate(input, mode0, t0, x0, tf)
+        g.0.simulate(&self.sys, input, &Start::new(mode0, t0, x0), tf)
             .map_err(|e| AdjointError::Simulation(e.to_string()))
     }
 }
@@ -593,7 +594,7 @@ impl ForwardModel for SimExact {
     ) -> Result<(), AdjointError> {
         let mut g = self.flow.lock().unwrap_or_else(|e| e.into_inner());
         let (flow, exec) = &mut *g;
-        flow.simulate_into(input, mode0, t0, x0, tf, exec)
+        flow.simulate_into(&self.sys, input, &Start::new(mode0, t0, x0), tf, exec)
             .map_err(|e| AdjointError::Simulation(e.to_string()))?;
         trajectory_from_execution(exec, sample_times, out)
     }

@@ -5,7 +5,7 @@ use hybrid_adjoint::{
     SimExact, Trajectory, general_gradient, pwa_gradient,
 };
 use hybrid_sim::examples::{AERIAL, HopperParams, hopper};
-use hybrid_sim::{FnSystem, Rk45, SimSettings};
+use hybrid_sim::{FnSystem, Integrator, Rk45, SimSettings, Start};
 
 fn tight() -> SimSettings {
     SimSettings::with_tolerances(1e-12, 1e-14)
@@ -36,7 +36,7 @@ fn general_costate_agrees_with_exact_affine_costate() {
     let dphi = [1.0, 0.03];
     let exec = Rk45::new(tight())
         .unwrap()
-        .simulate(&sys, &input, AERIAL, 0.0, &x0, 0.2)
+        .simulate(&sys, &input, &Start::new(AERIAL, 0.0, &x0), 0.2)
         .unwrap();
     assert!(exec.events.len() >= 2);
     let mut g = CostGradient::default();
@@ -126,7 +126,9 @@ fn nonlinear_bouncing_system_matches_fd() {
     let x0 = [1.0, 0.0];
     let tf = 1.5;
     let mut rk = Rk45::new(tight()).unwrap();
-    let exec = rk.simulate(&sys, &input, 0, 0.0, &x0, tf).unwrap();
+    let exec = rk
+        .simulate(&sys, &input, &Start::new(0, 0.0, &x0), tf)
+        .unwrap();
     assert!(exec.events.len() >= 2, "{} bounces", exec.events.len());
     let dphi = [1.0, 0.1];
     let mut g = CostGradient::default();
@@ -142,7 +144,7 @@ fn nonlinear_bouncing_system_matches_fd() {
     let mut cost = |th: &[f64], x0: &[f64]| {
         let mut u = input.clone();
         u.set_params(th);
-        let e = rk.simulate(&sys, &u, 0, 0.0, x0, tf).unwrap();
+        let e = rk.simulate(&sys, &u, &Start::new(0, 0.0, x0), tf).unwrap();
         let xf = &e.segments.last().unwrap().x_end;
         dphi[0] * xf[0] + dphi[1] * xf[1]
     };

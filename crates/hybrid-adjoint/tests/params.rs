@@ -8,7 +8,9 @@ use hybrid_adjoint::{
     WithRunningCost, running_cost_gradient, system_param_gradient, with_zero_cost,
 };
 use hybrid_sim::examples::{AERIAL, GROUND, HopperParams, hopper};
-use hybrid_sim::{AffineMode, ConstantInput, ExactFlow, PwaHybrid, Rk45, SimSettings};
+use hybrid_sim::{
+    AffineMode, ConstantInput, ExactFlow, Integrator, PwaHybrid, Rk45, SimSettings, Start,
+};
 use proptest::prelude::*;
 
 fn tight() -> SimSettings {
@@ -101,9 +103,7 @@ fn hopper_system_parameters_match_fd_of_exact_flow() {
         .simulate(
             &aug,
             &input,
-            AERIAL,
-            0.0,
-            &aug.initial_state(&x0, &theta).unwrap(),
+            &Start::new(AERIAL, 0.0, &aug.initial_state(&x0, &theta).unwrap()),
             tf,
         )
         .unwrap();
@@ -118,9 +118,9 @@ fn hopper_system_parameters_match_fd_of_exact_flow() {
             domain_tol: 1e-4,
             ..SimSettings::default()
         };
-        let e = ExactFlow::new(&sys, settings)
+        let e = ExactFlow::new(settings)
             .unwrap()
-            .simulate(&input, AERIAL, 0.0, x0, tf)
+            .simulate(&sys, &input, &Start::new(AERIAL, 0.0, x0), tf)
             .unwrap();
         assert_eq!(e.events.len(), exec.events.len());
         e.segments.last().unwrap().x_end[0]
@@ -166,7 +166,12 @@ fn hopper_running_cost_matches_fd() {
         let sys = WithRunningCost::quadratic(hopper(&hopper_params()).unwrap(), cost).unwrap();
         let mut rk = Rk45::new(tight()).unwrap();
         let exec = rk
-            .simulate(&sys, &input, AERIAL, 0.0, &with_zero_cost(&x0), tf)
+            .simulate(
+                &sys,
+                &input,
+                &Start::new(AERIAL, 0.0, &with_zero_cost(&x0)),
+                tf,
+            )
             .unwrap();
         assert!(exec.events.len() >= 2, "{} transitions", exec.events.len());
         let mut g = CostGradient::default();
@@ -176,7 +181,7 @@ fn hopper_running_cost_matches_fd() {
             let mut u = input.clone();
             u.set_params(th);
             let e = rk
-                .simulate(&sys, &u, AERIAL, 0.0, &with_zero_cost(x0), tf)
+                .simulate(&sys, &u, &Start::new(AERIAL, 0.0, &with_zero_cost(x0)), tf)
                 .unwrap();
             assert_eq!(e.events.len(), exec.events.len());
             e.segments.last().unwrap().x_end[2]
@@ -228,7 +233,7 @@ proptest! {
         let none = ConstantInput::new(vec![]);
         let mut rk = Rk45::new(SimSettings { max_step: Some(t_end / 64.0), ..tight() }).unwrap();
         let xa = aug.initial_state(&[x0], &[a]).unwrap();
-        let exec = rk.simulate(&aug, &none, 0, 0.0, &xa, t_end).unwrap();
+        let exec = rk.simulate(&aug, &none, &Start::new(0, 0.0, &xa), t_end).unwrap();
         let mut g = ParamGradient::default();
         system_param_gradient(&aug, &exec, &none, &[1.0], &fine(), &mut g).unwrap();
         let e = (a * t_end).exp();
@@ -236,7 +241,7 @@ proptest! {
         prop_assert!(close(g.d_x0[0], e, 1e-8));
 
         let sys = WithRunningCost::quadratic(aug, DiagonalQuadratic { state_weights: vec![1.0], input_weights: vec![] }).unwrap();
-        let exec = rk.simulate(&sys, &none, 0, 0.0, &with_zero_cost(&xa), t_end).unwrap();
+        let exec = rk.simulate(&sys, &none, &Start::new(0, 0.0, &with_zero_cost(&xa)), t_end).unwrap();
         let mut gc = CostGradient::default();
         let j = running_cost_gradient(&sys, &exec, &none, &[0.0, 0.0], &fine(), &mut gc).unwrap();
         let e2 = (2.0 * a * t_end).exp();
@@ -367,9 +372,7 @@ fn nonlinear_parametric_model_matches_fd() {
         .simulate(
             &aug,
             &input,
-            0,
-            0.0,
-            &aug.initial_state(&x0, &theta).unwrap(),
+            &Start::new(0, 0.0, &aug.initial_state(&x0, &theta).unwrap()),
             tf,
         )
         .unwrap();
@@ -381,9 +384,7 @@ fn nonlinear_parametric_model_matches_fd() {
             .simulate(
                 &aug,
                 &input,
-                0,
-                0.0,
-                &aug.initial_state(&x0, th).unwrap(),
+                &Start::new(0, 0.0, &aug.initial_state(&x0, th).unwrap()),
                 tf,
             )
             .unwrap();
@@ -518,9 +519,7 @@ fn hopper_physical_parameters_match_fd_of_perturbed_hopper() {
         .simulate(
             &aug,
             &input,
-            AERIAL,
-            0.0,
-            &aug.initial_state(&x0, &theta).unwrap(),
+            &Start::new(AERIAL, 0.0, &aug.initial_state(&x0, &theta).unwrap()),
             tf,
         )
         .unwrap();
@@ -537,9 +536,9 @@ fn hopper_physical_parameters_match_fd_of_perturbed_hopper() {
             ..p
         };
         let sys = hopper(&q).unwrap();
-        let e = ExactFlow::new(&sys, SimSettings::default())
+        let e = ExactFlow::new(SimSettings::default())
             .unwrap()
-            .simulate(&input, AERIAL, 0.0, &x0, tf)
+            .simulate(&sys, &input, &Start::new(AERIAL, 0.0, &x0), tf)
             .unwrap();
         assert_eq!(e.events.len(), exec.events.len());
         e.segments.last().unwrap().x_end[0]

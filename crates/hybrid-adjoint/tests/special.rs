@@ -7,7 +7,7 @@ use hybrid_adjoint::{
     pwa_gradient, saltation_matrix, tangential_reset_jacobian,
 };
 use hybrid_sim::examples::{AERIAL, HopperParams, hopper};
-use hybrid_sim::{AffineMode, HyperplaneGuard, PwaHybrid, SimSettings};
+use hybrid_sim::{AffineMode, HyperplaneGuard, Integrator, PwaHybrid, SimSettings, Start};
 use proptest::prelude::*;
 
 fn params() -> HopperParams {
@@ -430,7 +430,7 @@ fn system_parameters_through_a_segment_without_dense_steps() {
     let xa = aug.initial_state(&x0, &[-9.81]).unwrap();
     let exec = Rk45::new(SimSettings::with_tolerances(1e-12, 1e-14))
         .unwrap()
-        .simulate(&aug, &none, 0, 0.0, &xa, 5.0)
+        .simulate(&aug, &none, &Start::new(0, 0.0, &xa), 5.0)
         .unwrap();
     assert!(5.0 - exec.events.last().unwrap().t < 1e-13);
     let mut g = ParamGradient::default();
@@ -441,9 +441,14 @@ fn system_parameters_through_a_segment_without_dense_steps() {
     system_param_gradient(&aug, &exec, &none, &[1.0, 0.0, 0.0, 0.0], &fine, &mut g).unwrap();
     let height = |c: f64, h0: f64| {
         let sys = model.system_at(&[c]).unwrap();
-        let e = ExactFlow::new(&sys, SimSettings::default())
+        let e = ExactFlow::new(SimSettings::default())
             .unwrap()
-            .simulate(&none, 0, 0.0, &[h0, 0.0, 1e-14, 2.0], 5.0)
+            .simulate(
+                &sys,
+                &none,
+                &Start::new(0, 0.0, &[h0, 0.0, 1e-14, 2.0]),
+                5.0,
+            )
             .unwrap();
         e.final_state().unwrap().1[0]
     };

@@ -16,183 +16,20 @@
 
 use std::sync::Arc;
 
-use crate::events::{
-    GuardState, illinois, is_graze, make_event, record_event, start_segment, tangency_or_zeno,
-};
-use crate::execution::{Dense, Segment};
-use crate::{AffineMode, Execution, Graze, InputSignal, PwaHybrid, SimError, SimSettings};
-use pwa_core::dense::{expm_integrals_rm, mat_vec, mat_vec_add};
+use pwa_core::dense::{dot, expm_integrals_rm, mat_vec, mat_vec_add};
 
-/// Maximum number of Taylor terms (including the zeroth).
-pub(crate) const MAX_TERMS: usize = 64;
+use crate::events::{GuardState, illinois, is_graze, start_segment, tangency_or_zeno};
+use crate::execution::Dense;
+use crate::integrator::{Advance, Stepper, drive, push_segment};
+use crate::taylor::{MAX_TERMS, ModeInfo, taylor_derivatives, taylor_eval};
+use crate::{
+    AffineMode, Execution, Graze, InputSignal, Integrator, PwaHybrid, SimError, SimSettings, Start,
+};
+
 /// Sub-steps satisfy `rho * delta <= STEP_THETA`.
 const STEP_THETA: f64 = 0.5;
 /// Largest input polynomial degree the exact flow accepts.
 pub const MAX_INPUT_DEGREE: usize = 8;
-
-/// Per-mode data for the exact flow and for dense evaluation.
-#[derive(Debug)]
-pub(crate) struct ModeInfo {
-    pub mode: AffineMode,
-    /// Balancing D (diagonal): `A~ = D^-1 A D`.
-    pub scale: Vec<f64>,
-    /// `||A~||_inf`.
-    pub rho: f64,
-    /// `||D^-1 B||_inf`.
-    pub b_norm: f64,
-    /// `||D a_j||_1` per guard.
-    pub guard_norms: Vec<f64>,
-}
-
-impl ModeInfo {
-    fn new(mode: &AffineMode, normals: &[&[f64]]) -> Self {
-        let n = mode.n();
-        let p = mode.p();
-        let a = mode.a();
-        let mut d = vec![1.0f64; n];
-        // Osborne balancing with powers of two.
-        let mut at = a.to_vec();
-        for _ in 0..100 {
-            let mut done = true;
-            for i in 0..n {
-                let mut c = 0.0;
-                let mut r = 0.0;
-                for j in 0..n {
-                    if j != i {
-                        c += at[j * n + i].abs();
-                        r += at[i * n + j].abs();
-                    }
-                }
-                if c == 0.0 || r == 0.0 {
-                    continue;
-                }
-                let s = c + r;
-                let mut f = 1.0;
-                let (mut cc, mut rr) = (c, r);
-                while cc < rr / 2.0 && d[i] * f < 2f64.powi(60) {
-                    cc *= 2.0;
-                    rr /= 2.0;
-                    f *= 2.0;
-                }
-                while cc >= rr * 2.0 && d[i] * f > 2f64.powi(-60) {
-                    cc /= 2.0;
-                    rr *= 2.0;
-                    f /= 2.0;
-                }
-                if cc + rr < 0.95 * s {
-                    done = false;
-                    d[i] *= f;
-                    for j in 0..n {
-                        at[j * n + i] *= f;
-                        at[i * n + j] /= f;
-                    }
-                }
-            }
-            if done {
-                break;
-            }
-        }
-        let rho = (0..n)
-            .map(|i| (0..n).map(|j| at[i * n + j].abs()).sum::<f64>())
-            .fold(0.0, f64::max);
-        let b = mode.b();
-        let b_norm = (0..n)
-            .map(|i| (0..p).map(|j| b[i * p + j].abs()).sum::<f64>() / d[i])
-            .fold(0.0, f64::max);
-        let guard_norms = normals
-            .iter()
-            .map(|a| a.iter().zip(&d).map(|(ai, di)| (ai * di).abs()).sum())
-            .collect();
-        Self {
-            mode: mode.clone(),
-            scale: d,
-            rho,
-            b_norm,
-            guard_norms,
-        }
-    }
-
-    /// `||D^-1 v||_inf`.
-    fn scaled_norm(&self, v: &[f64]) -> f64 {
-        v.iter()
-            .zip(&self.scale)
-            .map(|(x, d)| (x / d).abs())
-            .fold(0.0, f64::max)
-    }
-}
-
-/// Taylor derivatives `x^(j)(0)`, `j = 0..terms`, of the solution from `x0` with input Taylor
-/// coefficients `ucoef` (k-major, `U_k` at `[k p .. (k+1) p]`), enough terms for `|tau| <= w`.
-/// Returns the number of terms.
-pub(crate) fn taylor_derivatives(
-    info: &ModeInfo,
-    x0: &[f64],
-    ucoef: &[f64],
-    degree: usize,
-    w: f64,
-    derivs: &mut [f64],
-) -> usize {
-    let m = &info.mode;
-    let (n, p) = (m.n(), m.p());
-    // Number of terms: (rho w)^j / j! below 1e-18 relative, and past the input polynomial.
-    let z = info.rho * w.abs();
-    let mut terms = degree + 3;
-    let mut bound = 1.0;
-    for j in 1..MAX_TERMS {
-        bound *= z / j as f64;
-        if j >= degree + 2 && bound <= 1e-18 {
-            terms = terms.max(j + 1);
-            break;
-        }
-        terms = j + 1;
-    }
-    let terms = terms.min(MAX_TERMS);
-    derivs[..n].copy_from_slice(x0);
-    for j in 0..terms - 1 {
-        let (head, tail) = derivs.split_at_mut((j + 1) * n);
-        let prev = &head[j * n..];
-        let next = &mut tail[..n];
-        mat_vec(n, n, m.a(), prev, next);
-        if j == 0 {
-            for i in 0..n {
-                next[i] += m.c()[i];
-            }
-        }
-        if j <= degree && p > 0 {
-            mat_vec_add(n, p, m.b(), &ucoef[j * p..(j + 1) * p], next);
-        }
-    }
-    terms
-}
-
-/// `dx = x(tau) - x(0)` and `xdot = x'(tau)` from Taylor derivatives.
-pub(crate) fn taylor_eval(
-    n: usize,
-    derivs: &[f64],
-    terms: usize,
-    tau: f64,
-    dx: &mut [f64],
-    xdot: &mut [f64],
-) {
-    dx[..n].fill(0.0);
-    xdot[..n].fill(0.0);
-    let mut fac = 1.0; // tau^j / j!
-    for j in 0..terms {
-        if j + 1 < terms {
-            let d1 = &derivs[(j + 1) * n..(j + 2) * n];
-            for i in 0..n {
-                xdot[i] += fac * d1[i];
-            }
-        }
-        if j >= 1 {
-            let dj = &derivs[j * n..(j + 1) * n];
-            for i in 0..n {
-                dx[i] += fac * dj[i];
-            }
-        }
-        fac *= tau / (j + 1) as f64;
-    }
-}
 
 /// Shift input Taylor coefficients from s = 0 to s = `h`.
 fn shift_coefficients(ucoef: &mut [f64], p: usize, degree: usize, h: f64) {
@@ -300,26 +137,36 @@ struct StepCache {
     gc: Vec<f64>,
 }
 
-/// The exact-flow simulator of a [`PwaHybrid`]. Create once, simulate many times: per-mode
-/// exponentials are cached for the sub-step length and no per-step allocation happens.
+/// The exact flow of a [`PwaHybrid`] (see the module documentation). Create once, simulate
+/// many times through [`Integrator`]: per-mode data and exponentials are cached for the system
+/// last simulated (rebuilt when another system is passed), and no per-step allocation happens.
 ///
 /// ```
-/// use hybrid_sim::{AffineMode, ConstantInput, ExactFlow, HyperplaneGuard, PwaHybrid, SimSettings};
+/// use hybrid_sim::{AffineMode, ConstantInput, ExactFlow, HyperplaneGuard, Integrator, PwaHybrid,
+///     SimSettings, Start};
 /// let mode = AffineMode::from_rows(2, 0, vec![0.0, 1.0, 0.0, 0.0], vec![], vec![0.0, -9.81]).unwrap();
 /// let mut ball = PwaHybrid::new(0);
 /// ball.add_mode(mode).unwrap();
 /// ball.add_guard(0, HyperplaneGuard { normal: vec![1.0, 0.0], offset: 0.0, target: 0,
 ///     reset_matrix: vec![1.0, 0.0, 0.0, -0.5], reset_offset: vec![0.0, 0.0] }).unwrap();
-/// let mut sim = ExactFlow::new(&ball, SimSettings::default()).unwrap();
-/// let exec = sim.simulate(&ConstantInput::new(vec![]), 0, 0.0, &[1.0, 0.0], 1.0).unwrap();
+/// let mut sim = ExactFlow::new(SimSettings::default()).unwrap();
+/// let none = ConstantInput::new(vec![]);
+/// let exec = sim.simulate(&ball, &none, &Start::new(0, 0.0, &[1.0, 0.0]), 1.0).unwrap();
 /// let t1 = (2.0f64 / 9.81).sqrt();
 /// assert!((exec.events[0].t - t1).abs() < 1e-14);
 /// ```
 pub struct ExactFlow {
-    sys: PwaHybrid,
     settings: SimSettings,
+    /// The system the per-mode data and caches were built for.
+    sys: Option<PwaHybrid>,
     infos: Vec<Arc<ModeInfo>>,
     caches: Vec<StepCache>,
+    /// Polynomial degree of the current input between breakpoints.
+    degree: usize,
+    /// Start of the interval being simulated.
+    t0: f64,
+    /// Length of the interval being simulated (for the domain tolerance).
+    span: f64,
     // Scratch (sized for the largest mode).
     x: Vec<f64>,
     x1: Vec<f64>,
@@ -336,8 +183,6 @@ pub struct ExactFlow {
     g1: Vec<f64>,
     gd1: Vec<f64>,
     gs: GuardState,
-    /// Length of the interval being simulated (for the domain tolerance).
-    span: f64,
     /// Near-misses found on the current sub-step.
     grazes: Vec<Graze>,
 }
@@ -400,70 +245,78 @@ fn certified_decreasing(iv: &Interval, m: f64) -> bool {
 }
 
 impl ExactFlow {
-    /// Prepare the simulator (balancing, bounds) and validate the settings.
-    pub fn new(sys: &PwaHybrid, settings: SimSettings) -> Result<Self, SimError> {
+    /// A simulator with validated settings.
+    pub fn new(settings: SimSettings) -> Result<Self, SimError> {
         settings.validate()?;
-        if sys.modes().is_empty() {
-            return Err(SimError::InvalidModel("PwaHybrid has no mode".into()));
-        }
-        let mut infos = Vec::new();
-        let mut nmax = 0;
-        let mut gmax = 0;
-        for (i, m) in sys.modes().iter().enumerate() {
-            let normals: Vec<&[f64]> = sys.guards(i).iter().map(|g| g.normal.as_slice()).collect();
-            infos.push(Arc::new(ModeInfo::new(m, &normals)));
-            nmax = nmax.max(m.n());
-            gmax = gmax.max(normals.len());
-        }
-        let p = sys.p();
-        let caches = (0..infos.len()).map(|_| StepCache::default()).collect();
         Ok(Self {
-            sys: sys.clone(),
             settings,
-            infos,
-            caches,
-            x: vec![0.0; nmax],
-            x1: vec![0.0; nmax],
-            f0: vec![0.0; nmax],
-            f1: vec![0.0; nmax],
-            acc: vec![0.0; nmax],
-            dx: vec![0.0; nmax],
-            xdot: vec![0.0; nmax],
-            grad: vec![0.0; nmax],
-            u: vec![0.0; p.max(1)],
-            ucoef: vec![0.0; p.max(1) * (MAX_INPUT_DEGREE + 1)],
-            uscratch: vec![0.0; p.max(1) * (MAX_INPUT_DEGREE + 1)],
-            derivs: vec![0.0; MAX_TERMS * nmax],
-            g1: vec![0.0; gmax],
-            gd1: vec![0.0; gmax],
-            gs: GuardState::default(),
+            sys: None,
+            infos: Vec::new(),
+            caches: Vec::new(),
+            degree: 0,
+            t0: 0.0,
             span: 0.0,
+            x: Vec::new(),
+            x1: Vec::new(),
+            f0: Vec::new(),
+            f1: Vec::new(),
+            acc: Vec::new(),
+            dx: Vec::new(),
+            xdot: Vec::new(),
+            grad: Vec::new(),
+            u: Vec::new(),
+            ucoef: Vec::new(),
+            uscratch: Vec::new(),
+            derivs: Vec::new(),
+            g1: Vec::new(),
+            gd1: Vec::new(),
+            gs: GuardState::default(),
             grazes: Vec::new(),
         })
     }
 
-    /// The system simulated.
-    pub fn system(&self) -> &PwaHybrid {
-        &self.sys
-    }
-
-    /// The settings.
-    pub fn settings(&self) -> &SimSettings {
-        &self.settings
-    }
-
-    /// Simulate from `(mode0, x0)` at `t0` to `t_end`; see [`ExactFlow::simulate_into`].
-    pub fn simulate(
-        &mut self,
-        input: &dyn InputSignal,
-        mode0: usize,
-        t0: f64,
-        x0: &[f64],
-        t_end: f64,
-    ) -> Result<Execution, SimError> {
-        let mut exec = Execution::new();
-        self.simulate_into(input, mode0, t0, x0, t_end, &mut exec)?;
-        Ok(exec)
+    /// Per-mode data (balancing, bounds) and scratch for `sys`, unless built for it already.
+    fn load(&mut self, sys: &PwaHybrid) -> Result<(), SimError> {
+        if self.sys.as_ref() == Some(sys) {
+            return Ok(());
+        }
+        if sys.modes().is_empty() {
+            return Err(SimError::InvalidModel("PwaHybrid has no mode".into()));
+        }
+        self.infos.clear();
+        let mut nmax = 0;
+        let mut gmax = 0;
+        for (i, m) in sys.modes().iter().enumerate() {
+            let normals: Vec<&[f64]> = sys.guards(i).iter().map(|g| g.normal.as_slice()).collect();
+            self.infos.push(Arc::new(ModeInfo::new(m, &normals)));
+            nmax = nmax.max(m.n());
+            gmax = gmax.max(normals.len());
+        }
+        self.caches = (0..self.infos.len())
+            .map(|_| StepCache::default())
+            .collect();
+        let p = sys.p().max(1);
+        for (v, len) in [
+            (&mut self.x, nmax),
+            (&mut self.x1, nmax),
+            (&mut self.f0, nmax),
+            (&mut self.f1, nmax),
+            (&mut self.acc, nmax),
+            (&mut self.dx, nmax),
+            (&mut self.xdot, nmax),
+            (&mut self.grad, nmax),
+            (&mut self.u, p),
+            (&mut self.ucoef, p * (MAX_INPUT_DEGREE + 1)),
+            (&mut self.uscratch, p * (MAX_INPUT_DEGREE + 1)),
+            (&mut self.derivs, MAX_TERMS * nmax),
+            (&mut self.g1, gmax),
+            (&mut self.gd1, gmax),
+        ] {
+            v.clear();
+            v.resize(len, 0.0);
+        }
+        self.sys = Some(sys.clone());
+        Ok(())
     }
 
     fn ensure_cache(&mut self, mode: usize, h: f64, degree: usize) -> Result<(), SimError> {
@@ -517,35 +370,39 @@ impl ExactFlow {
         };
         Ok(())
     }
+}
 
-    /// Simulate from `(mode0, x0)` at `t0` to `t_end` into `exec` (cleared first). On error, `exec`
-    /// holds the execution up to the failure.
-    ///
-    /// The input must be polynomial between its breakpoints (degree at most 8) with sorted breakpoints.
-    pub fn simulate_into(
+impl Integrator<PwaHybrid> for ExactFlow {
+    fn settings(&self) -> &SimSettings {
+        &self.settings
+    }
+
+    /// Needs an input polynomial between its breakpoints (degree at most [`MAX_INPUT_DEGREE`]).
+    fn simulate_into(
         &mut self,
+        sys: &PwaHybrid,
         input: &dyn InputSignal,
-        mode0: usize,
-        t0: f64,
-        x0: &[f64],
+        start: &Start,
         t_end: f64,
         exec: &mut Execution,
     ) -> Result<(), SimError> {
-        exec.clear();
-        let p = self.sys.p();
-        if mode0 >= self.infos.len() {
-            return Err(SimError::InvalidArgument(format!(
-                "initial mode {mode0} does not exist ({} modes)",
-                self.infos.len()
-            )));
-        }
-        if input.dim() != p {
-            return Err(SimError::InvalidArgument(format!(
-                "input dimension {} differs from the system's {p}",
-                input.dim()
-            )));
-        }
-        let degree = match input.polynomial_degree() {
+        drive(self, sys, input, start, t_end, exec)
+    }
+}
+
+impl Stepper<PwaHybrid> for ExactFlow {
+    fn settings(&self) -> &SimSettings {
+        &self.settings
+    }
+
+    fn prepare(
+        &mut self,
+        sys: &PwaHybrid,
+        input: &dyn InputSignal,
+        t0: f64,
+        t_end: f64,
+    ) -> Result<(), SimError> {
+        self.degree = match input.polynomial_degree() {
             Some(d) if d <= MAX_INPUT_DEGREE => d,
             Some(d) => {
                 return Err(SimError::NotApplicable(format!(
@@ -558,364 +415,27 @@ impl ExactFlow {
                 ));
             }
         };
-        if !(t0.is_finite() && t_end.is_finite() && t_end >= t0) {
-            return Err(SimError::InvalidArgument(format!(
-                "need finite times with t_end >= t0 (t0 = {t0}, t_end = {t_end})"
-            )));
-        }
-        let n0 = self.infos[mode0].mode.n();
-        if x0.len() != n0 {
-            return Err(SimError::InvalidArgument(format!(
-                "initial state has {} entries, mode {mode0} has dimension {n0}",
-                x0.len()
-            )));
-        }
-        if let Some(k) = x0.iter().position(|v| !v.is_finite()) {
-            return Err(SimError::InvalidArgument(format!(
-                "initial state entry {k} is not finite"
-            )));
-        }
-        let bps = input.breakpoints();
-        if let Some(k) = bps.windows(2).position(|w| !(w[1] >= w[0])) {
-            return Err(SimError::InvalidArgument(format!(
-                "input breakpoints not sorted at index {k}"
-            )));
-        }
-
-        let mut mode = mode0;
-        let mut t = t0;
+        self.load(sys)?;
+        self.t0 = t0;
         self.span = t_end - t0;
-        self.x[..n0].copy_from_slice(x0);
-        self.begin_segment(input, mode, t, degree, exec)?;
-
-        'pieces: while t < t_end {
-            let info = self.infos[mode].clone();
-            let n = info.mode.n();
-            let k = bps.partition_point(|&b| b <= t);
-            let piece_end = if k < bps.len() {
-                bps[k].min(t_end)
-            } else {
-                t_end
-            };
-            let piece_start = if k > 0 { bps[k - 1].max(t0) } else { t0 };
-            let full = piece_end - piece_start;
-            let mut dmax = self.settings.max_step.unwrap_or(f64::INFINITY);
-            if info.rho > 0.0 {
-                dmax = dmax.min(STEP_THETA / info.rho);
-            }
-            let nsub = if dmax.is_finite() {
-                (full / dmax).ceil().max(1.0)
-            } else {
-                1.0
-            };
-            self.ensure_cache(mode, full / nsub, degree)?;
-            let delta = self.caches[mode].h;
-            fit_input(
-                input,
-                t,
-                piece_end,
-                degree,
-                p,
-                &mut self.ucoef,
-                &mut self.uscratch,
-            );
-            let m_guards = self.sys.guards(mode).len();
-            // The input may jump at the piece start: F and the guard slopes from its right value.
-            info.mode
-                .eval(&self.x[..n], &self.ucoef[..p], &mut self.f0[..n]);
-            for j in 0..m_guards {
-                let gdef = &self.sys.guards(mode)[j];
-                self.gs.gd[j] = gdef
-                    .normal
-                    .iter()
-                    .zip(&self.f0[..n])
-                    .map(|(a, b)| a * b)
-                    .sum();
-            }
-            while t < piece_end {
-                let remaining = piece_end - t;
-                let (w, cached, t_next) = if (remaining - delta).abs() <= 1e-11 * delta {
-                    (delta, true, piece_end)
-                } else if remaining > delta {
-                    (delta, true, t + delta)
-                } else {
-                    (remaining, false, piece_end)
-                };
-                if self.settings.dense_output
-                    && let Some(seg) = exec.segments.last_mut()
-                    && let Dense::Affine { knots, .. } = &mut seg.dense
-                {
-                    knots.push(t);
-                    knots.extend_from_slice(&self.x[..n]);
-                    knots.extend_from_slice(&self.ucoef[..p * (degree + 1)]);
-                }
-                let mut terms = 0;
-                if cached {
-                    let c = &self.caches[mode];
-                    mat_vec(n, n, &c.phi, &self.x[..n], &mut self.x1[..n]);
-                    for i in 0..n {
-                        self.x1[i] += c.gc[i];
-                    }
-                    for kk in 0..=degree {
-                        mat_vec_add(
-                            n,
-                            p,
-                            &c.gb[kk * n * p..(kk + 1) * n * p],
-                            &self.ucoef[kk * p..(kk + 1) * p],
-                            &mut self.x1[..n],
-                        );
-                    }
-                } else {
-                    terms = taylor_derivatives(
-                        &info,
-                        &self.x[..n],
-                        &self.ucoef,
-                        degree,
-                        w,
-                        &mut self.derivs,
-                    );
-                    taylor_eval(
-                        n,
-                        &self.derivs,
-                        terms,
-                        w,
-                        &mut self.dx[..n],
-                        &mut self.xdot[..n],
-                    );
-                    for i in 0..n {
-                        self.x1[i] = self.x[i] + self.dx[i];
-                    }
-                }
-                if self.x1[..n].iter().any(|v| !v.is_finite()) {
-                    return Err(SimError::NonFinite {
-                        t,
-                        mode,
-                        what: "state",
-                    });
-                }
-                eval_coefficients(&self.ucoef, p, degree, w, &mut self.u);
-                info.mode
-                    .eval(&self.x1[..n], &self.u[..p], &mut self.f1[..n]);
-                // Bound on |D^-1 x''| over the sub-step.
-                // x''(0) = A f0 + B u'(0).
-                mat_vec(n, n, info.mode.a(), &self.f0[..n], &mut self.acc[..n]);
-                if degree >= 1 && p > 0 {
-                    mat_vec_add(
-                        n,
-                        p,
-                        info.mode.b(),
-                        &self.ucoef[p..2 * p],
-                        &mut self.acc[..n],
-                    );
-                }
-                let mut sup_u2 = 0.0;
-                if degree >= 2 {
-                    let mut fac = 1.0;
-                    for kk in 2..=degree {
-                        let nk = self.ucoef[kk * p..(kk + 1) * p]
-                            .iter()
-                            .fold(0.0f64, |m, v| m.max(v.abs()));
-                        sup_u2 += nk * fac;
-                        fac *= w / (kk - 1) as f64;
-                    }
-                }
-                let xdd_bound = ((info.rho * w).exp()
-                    * (info.scaled_norm(&self.acc[..n]) + w * info.b_norm * sup_u2))
-                    * (1.0 + 1e-6);
-                let mut best: Option<(usize, f64)> = None;
-                for j in 0..m_guards {
-                    let gdef = &self.sys.guards(mode)[j];
-                    let g1 = gdef.value(&self.x1[..n]);
-                    let gd1: f64 = gdef
-                        .normal
-                        .iter()
-                        .zip(&self.f1[..n])
-                        .map(|(a, b)| a * b)
-                        .sum();
-                    self.g1[j] = g1;
-                    self.gd1[j] = gd1;
-                    let iv = Interval {
-                        a: 0.0,
-                        ga: self.gs.g[j],
-                        gda: self.gs.gd[j],
-                        b: w,
-                        gb: g1,
-                        gdb: gd1,
-                    };
-                    let crossing = g1 < 0.0 || (g1 == 0.0 && gd1 < 0.0);
-                    let m_bound = info.guard_norms[j] * xdd_bound;
-                    let certified = !crossing && certified_positive(&iv, m_bound);
-                    // g' < 0 at the start and >= 0 at the end: a local minimum inside, which may
-                    // come within rounding of the guard without crossing it (a graze).
-                    let minimum_inside = iv.gda < 0.0 && gd1 >= 0.0;
-                    if certified && !minimum_inside {
-                        continue;
-                    }
-                    if terms == 0 {
-                        terms = taylor_derivatives(
-                            &info,
-                            &self.x[..n],
-                            &self.ucoef,
-                            degree,
-                            w,
-                            &mut self.derivs,
-                        );
-                    }
-                    let found = if certified {
-                        None
-                    } else {
-                        exec.stats.root_searches += 1;
-                        let tol = 4.0 * f64::EPSILON * (t.abs() + w);
-                        isolate(
-                            &iv,
-                            m_bound,
-                            tol,
-                            &gdef.normal,
-                            &self.derivs,
-                            terms,
-                            n,
-                            &mut self.dx,
-                            &mut self.xdot,
-                        )
-                        .map_err(|speed| {
-                            tangency_or_zeno(
-                                exec,
-                                &self.settings,
-                                SimError::GuardTangency {
-                                    t,
-                                    mode,
-                                    guard: j,
-                                    normal_speed: speed,
-                                },
-                            )
-                        })?
-                    };
-                    if let Some(tau) = found {
-                        let tie = 4.0 * f64::EPSILON * (t.abs() + w);
-                        match best {
-                            Some((_, tb)) if tau >= tb - tie => {}
-                            _ => best = Some((j, tau)),
-                        }
-                    } else if minimum_inside {
-                        let (tau, gmin) = local_minimum(
-                            &iv,
-                            &gdef.normal,
-                            &self.derivs,
-                            terms,
-                            n,
-                            &mut self.dx,
-                            &mut self.xdot,
-                        );
-                        for i in 0..n {
-                            self.acc[i] = self.x[i] + self.dx[i];
-                        }
-                        let curvature = (gd1 - iv.gda) / w;
-                        if is_graze(
-                            &self.settings,
-                            t + tau,
-                            self.span,
-                            &self.acc[..n],
-                            gmin,
-                            &gdef.normal,
-                            &self.xdot[..n],
-                            curvature,
-                        ) {
-                            self.grazes.push(Graze {
-                                t: t + tau,
-                                mode,
-                                guard: j,
-                                gap: gmin,
-                            });
-                        }
-                    }
-                }
-                // Near-misses before the crossing (if any) belong to this execution.
-                let t_cut = best.map_or(f64::INFINITY, |(_, tau)| t + tau);
-                exec.grazes
-                    .extend(self.grazes.drain(..).filter(|gz| gz.t < t_cut));
-                exec.stats.steps += 1;
-                if exec.stats.steps > self.settings.max_steps {
-                    return Err(SimError::LimitReached {
-                        name: "max_steps",
-                        limit: self.settings.max_steps,
-                        t,
-                    });
-                }
-                if let Some((j, tau)) = best {
-                    // Event at t + tau.
-                    let te = if tau >= w { t_next } else { t + tau };
-                    if tau >= w {
-                        self.acc[..n].copy_from_slice(&self.x1[..n]);
-                    } else {
-                        taylor_eval(
-                            n,
-                            &self.derivs,
-                            terms,
-                            tau,
-                            &mut self.dx[..n],
-                            &mut self.xdot[..n],
-                        );
-                        for i in 0..n {
-                            self.acc[i] = self.x[i] + self.dx[i];
-                        }
-                    }
-                    if let Some(seg) = exec.segments.last_mut() {
-                        seg.t_end = te;
-                        seg.x_end.clear();
-                        seg.x_end.extend_from_slice(&self.acc[..n]);
-                    }
-                    let ev = make_event(
-                        &self.sys,
-                        &self.settings,
-                        input,
-                        exec,
-                        mode,
-                        j,
-                        te,
-                        &self.acc[..n],
-                    )?;
-                    let target = ev.mode_after;
-                    let nt = ev.x_plus.len();
-                    self.x[..nt].copy_from_slice(&ev.x_plus);
-                    record_event(exec, &self.settings, ev)?;
-                    mode = target;
-                    t = te;
-                    self.begin_segment(input, mode, t, degree, exec)?;
-                    continue 'pieces;
-                }
-                // Accept the sub-step.
-                self.x[..n].copy_from_slice(&self.x1[..n]);
-                self.f0[..n].copy_from_slice(&self.f1[..n]);
-                for j in 0..m_guards {
-                    self.gs.g[j] = self.g1[j];
-                    self.gs.gd[j] = self.gd1[j];
-                    self.gs.on_guard[j] = false;
-                }
-                shift_coefficients(&mut self.ucoef, p, degree, w);
-                t = t_next;
-            }
-        }
-        let n = self.infos[mode].mode.n();
-        if let Some(seg) = exec.segments.last_mut() {
-            seg.t_end = t;
-            seg.x_end.clear();
-            seg.x_end.extend_from_slice(&self.x[..n]);
-        }
         Ok(())
     }
 
-    /// Start a segment at `(mode, t, self.x)`: domain check, guard values, f0.
-    fn begin_segment(
+    fn state_mut(&mut self) -> &mut [f64] {
+        &mut self.x
+    }
+
+    fn begin(
         &mut self,
+        sys: &PwaHybrid,
         input: &dyn InputSignal,
         mode: usize,
         t: f64,
-        degree: usize,
         exec: &mut Execution,
     ) -> Result<(), SimError> {
         let info = self.infos[mode].clone();
         let n = info.mode.n();
-        let p = self.sys.p();
+        let p = sys.p();
         input.eval(t, &mut self.u[..p]);
         if self.u[..p].iter().any(|v| !v.is_finite()) {
             return Err(SimError::NonFinite {
@@ -926,24 +446,14 @@ impl ExactFlow {
         }
         info.mode
             .eval(&self.x[..n], &self.u[..p], &mut self.f0[..n]);
-        exec.segments.push(Segment {
-            mode,
-            t_start: t,
-            t_end: t,
-            x_start: self.x[..n].to_vec(),
-            x_end: self.x[..n].to_vec(),
-            dense: if self.settings.dense_output {
-                Dense::Affine {
-                    info: info.clone(),
-                    degree,
-                    knots: Vec::new(),
-                }
-            } else {
-                Dense::None
-            },
-        });
+        let dense = Dense::Affine {
+            info,
+            degree: self.degree,
+            knots: Vec::new(),
+        };
+        push_segment(exec, &self.settings, mode, t, &self.x[..n], dense);
         start_segment(
-            &self.sys,
+            sys,
             &self.settings,
             exec,
             mode,
@@ -954,6 +464,300 @@ impl ExactFlow {
             &mut self.grad[..n],
             &mut self.gs,
         )
+    }
+
+    fn advance(
+        &mut self,
+        sys: &PwaHybrid,
+        input: &dyn InputSignal,
+        mode: usize,
+        mut t: f64,
+        piece_end: f64,
+        _at_breakpoint: bool,
+        exec: &mut Execution,
+    ) -> Result<Advance, SimError> {
+        let info = self.infos[mode].clone();
+        let n = info.mode.n();
+        let p = sys.p();
+        let degree = self.degree;
+        // Sub-steps of one length for the whole input piece (so that every full piece of a
+        // uniform grid reuses one cached exponential), also after an event inside the piece.
+        let bps = input.breakpoints();
+        let k = bps.partition_point(|&b| b <= t);
+        let piece_start = if k > 0 {
+            bps[k - 1].max(self.t0)
+        } else {
+            self.t0
+        };
+        let full = piece_end - piece_start;
+        let mut dmax = self.settings.max_step.unwrap_or(f64::INFINITY);
+        if info.rho > 0.0 {
+            dmax = dmax.min(STEP_THETA / info.rho);
+        }
+        let nsub = if dmax.is_finite() {
+            (full / dmax).ceil().max(1.0)
+        } else {
+            1.0
+        };
+        self.ensure_cache(mode, full / nsub, degree)?;
+        let delta = self.caches[mode].h;
+        fit_input(
+            input,
+            t,
+            piece_end,
+            degree,
+            p,
+            &mut self.ucoef,
+            &mut self.uscratch,
+        );
+        let m_guards = sys.guards(mode).len();
+        // The input may jump at the piece start: F and the guard slopes from its right value.
+        info.mode
+            .eval(&self.x[..n], &self.ucoef[..p], &mut self.f0[..n]);
+        for j in 0..m_guards {
+            self.gs.gd[j] = dot(&sys.guards(mode)[j].normal, &self.f0[..n]);
+        }
+        while t < piece_end {
+            let remaining = piece_end - t;
+            let (w, cached, t_next) = if (remaining - delta).abs() <= 1e-11 * delta {
+                (delta, true, piece_end)
+            } else if remaining > delta {
+                (delta, true, t + delta)
+            } else {
+                (remaining, false, piece_end)
+            };
+            if self.settings.dense_output
+                && let Some(seg) = exec.segments.last_mut()
+                && let Dense::Affine { knots, .. } = &mut seg.dense
+            {
+                knots.push(t);
+                knots.extend_from_slice(&self.x[..n]);
+                knots.extend_from_slice(&self.ucoef[..p * (degree + 1)]);
+            }
+            let mut terms = 0;
+            if cached {
+                let c = &self.caches[mode];
+                mat_vec(n, n, &c.phi, &self.x[..n], &mut self.x1[..n]);
+                for i in 0..n {
+                    self.x1[i] += c.gc[i];
+                }
+                for kk in 0..=degree {
+                    mat_vec_add(
+                        n,
+                        p,
+                        &c.gb[kk * n * p..(kk + 1) * n * p],
+                        &self.ucoef[kk * p..(kk + 1) * p],
+                        &mut self.x1[..n],
+                    );
+                }
+            } else {
+                terms = taylor_derivatives(
+                    &info,
+                    &self.x[..n],
+                    &self.ucoef,
+                    degree,
+                    w,
+                    &mut self.derivs,
+                );
+                taylor_eval(
+                    n,
+                    &self.derivs,
+                    terms,
+                    w,
+                    &mut self.dx[..n],
+                    &mut self.xdot[..n],
+                );
+                for i in 0..n {
+                    self.x1[i] = self.x[i] + self.dx[i];
+                }
+            }
+            if self.x1[..n].iter().any(|v| !v.is_finite()) {
+                return Err(SimError::NonFinite {
+                    t,
+                    mode,
+                    what: "state",
+                });
+            }
+            eval_coefficients(&self.ucoef, p, degree, w, &mut self.u);
+            info.mode
+                .eval(&self.x1[..n], &self.u[..p], &mut self.f1[..n]);
+            // Bound on |D^-1 x''| over the sub-step.
+            // x''(0) = A f0 + B u'(0).
+            mat_vec(n, n, info.mode.a(), &self.f0[..n], &mut self.acc[..n]);
+            if degree >= 1 && p > 0 {
+                mat_vec_add(
+                    n,
+                    p,
+                    info.mode.b(),
+                    &self.ucoef[p..2 * p],
+                    &mut self.acc[..n],
+                );
+            }
+            let mut sup_u2 = 0.0;
+            if degree >= 2 {
+                let mut fac = 1.0;
+                for kk in 2..=degree {
+                    let nk = self.ucoef[kk * p..(kk + 1) * p]
+                        .iter()
+                        .fold(0.0f64, |m, v| m.max(v.abs()));
+                    sup_u2 += nk * fac;
+                    fac *= w / (kk - 1) as f64;
+                }
+            }
+            let xdd_bound = ((info.rho * w).exp()
+                * (info.scaled_norm(&self.acc[..n]) + w * info.b_norm * sup_u2))
+                * (1.0 + 1e-6);
+            let mut best: Option<(usize, f64)> = None;
+            for j in 0..m_guards {
+                let gdef = &sys.guards(mode)[j];
+                let g1 = gdef.value(&self.x1[..n]);
+                let gd1: f64 = gdef
+                    .normal
+                    .iter()
+                    .zip(&self.f1[..n])
+                    .map(|(a, b)| a * b)
+                    .sum();
+                self.g1[j] = g1;
+                self.gd1[j] = gd1;
+                let iv = Interval {
+                    a: 0.0,
+                    ga: self.gs.g[j],
+                    gda: self.gs.gd[j],
+                    b: w,
+                    gb: g1,
+                    gdb: gd1,
+                };
+                let crossing = g1 < 0.0 || (g1 == 0.0 && gd1 < 0.0);
+                let m_bound = info.guard_norms[j] * xdd_bound;
+                let certified = !crossing && certified_positive(&iv, m_bound);
+                // g' < 0 at the start and >= 0 at the end: a local minimum inside, which may
+                // come within rounding of the guard without crossing it (a graze).
+                let minimum_inside = iv.gda < 0.0 && gd1 >= 0.0;
+                if certified && !minimum_inside {
+                    continue;
+                }
+                if terms == 0 {
+                    terms = taylor_derivatives(
+                        &info,
+                        &self.x[..n],
+                        &self.ucoef,
+                        degree,
+                        w,
+                        &mut self.derivs,
+                    );
+                }
+                let found = if certified {
+                    None
+                } else {
+                    exec.stats.root_searches += 1;
+                    let tol = 4.0 * f64::EPSILON * (t.abs() + w);
+                    isolate(
+                        &iv,
+                        m_bound,
+                        tol,
+                        &gdef.normal,
+                        &self.derivs,
+                        terms,
+                        n,
+                        &mut self.dx,
+                        &mut self.xdot,
+                    )
+                    .map_err(|speed| {
+                        tangency_or_zeno(
+                            exec,
+                            &self.settings,
+                            SimError::GuardTangency {
+                                t,
+                                mode,
+                                guard: j,
+                                normal_speed: speed,
+                            },
+                        )
+                    })?
+                };
+                if let Some(tau) = found {
+                    let tie = 4.0 * f64::EPSILON * (t.abs() + w);
+                    match best {
+                        Some((_, tb)) if tau >= tb - tie => {}
+                        _ => best = Some((j, tau)),
+                    }
+                } else if minimum_inside {
+                    let (tau, gmin) = local_minimum(
+                        &iv,
+                        &gdef.normal,
+                        &self.derivs,
+                        terms,
+                        n,
+                        &mut self.dx,
+                        &mut self.xdot,
+                    );
+                    for i in 0..n {
+                        self.acc[i] = self.x[i] + self.dx[i];
+                    }
+                    let curvature = (gd1 - iv.gda) / w;
+                    if is_graze(
+                        &self.settings,
+                        t + tau,
+                        self.span,
+                        &self.acc[..n],
+                        gmin,
+                        &gdef.normal,
+                        &self.xdot[..n],
+                        curvature,
+                    ) {
+                        self.grazes.push(Graze {
+                            t: t + tau,
+                            mode,
+                            guard: j,
+                            gap: gmin,
+                        });
+                    }
+                }
+            }
+            // Near-misses before the crossing (if any) belong to this execution.
+            let t_cut = best.map_or(f64::INFINITY, |(_, tau)| t + tau);
+            exec.grazes
+                .extend(self.grazes.drain(..).filter(|gz| gz.t < t_cut));
+            exec.stats.steps += 1;
+            if exec.stats.steps > self.settings.max_steps {
+                return Err(SimError::LimitReached {
+                    name: "max_steps",
+                    limit: self.settings.max_steps,
+                    t,
+                });
+            }
+            if let Some((j, tau)) = best {
+                // Crossing at t + tau: leave x- in the state for the driver.
+                let te = if tau >= w { t_next } else { t + tau };
+                if tau >= w {
+                    self.x[..n].copy_from_slice(&self.x1[..n]);
+                } else {
+                    taylor_eval(
+                        n,
+                        &self.derivs,
+                        terms,
+                        tau,
+                        &mut self.dx[..n],
+                        &mut self.xdot[..n],
+                    );
+                    for i in 0..n {
+                        self.x[i] += self.dx[i];
+                    }
+                }
+                return Ok(Advance::Crossing { guard: j, t: te });
+            }
+            // Accept the sub-step.
+            self.x[..n].copy_from_slice(&self.x1[..n]);
+            self.f0[..n].copy_from_slice(&self.f1[..n]);
+            for j in 0..m_guards {
+                self.gs.g[j] = self.g1[j];
+                self.gs.gd[j] = self.gd1[j];
+                self.gs.on_guard[j] = false;
+            }
+            shift_coefficients(&mut self.ucoef, p, degree, w);
+            t = t_next;
+        }
+        Ok(Advance::Reached(t))
     }
 }
 

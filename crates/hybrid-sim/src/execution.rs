@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 
-use crate::exact::{ModeInfo, taylor_derivatives, taylor_eval};
+use crate::taylor::{MAX_TERMS, ModeInfo, taylor_derivatives, taylor_eval};
 
 /// How a segment can be evaluated between its ends.
 #[derive(Debug, Clone)]
@@ -135,7 +135,7 @@ impl Segment {
                 let tau = t - k[0];
                 let x0 = &k[1..1 + n];
                 let ucoef = &k[1 + n..];
-                let mut derivs = vec![0.0; crate::exact::MAX_TERMS * n];
+                let mut derivs = vec![0.0; MAX_TERMS * n];
                 let terms = taylor_derivatives(info, x0, ucoef, *degree, tau, &mut derivs);
                 let mut xdot = vec![0.0; n];
                 taylor_eval(n, &derivs, terms, tau, x, &mut xdot);

@@ -9,11 +9,12 @@
 //! An excursion through a guard that the interpolant does not show (shorter than the sampling above
 //! inside one step) is missed: bound it with `max_step` (see docs/hybrid-sim.md).
 
-use crate::events::{
-    GuardState, illinois, is_graze, make_event, record_event, start_segment, tangency_or_zeno,
+use crate::events::{GuardState, illinois, is_graze, start_segment, tangency_or_zeno};
+use crate::execution::Dense;
+use crate::integrator::{Advance, Stepper, drive, push_segment};
+use crate::{
+    Execution, Graze, HybridSystem, InputSignal, Integrator, SimError, SimSettings, Start,
 };
-use crate::execution::{Dense, Segment};
-use crate::{Execution, Graze, HybridSystem, InputSignal, SimError, SimSettings};
 
 const C: [f64; 7] = [0.0, 0.2, 0.3, 0.8, 8.0 / 9.0, 1.0, 1.0];
 const A2: [f64; 1] = [0.2];
@@ -59,16 +60,17 @@ const D: [f64; 7] = [
     69997945.0 / 29380423.0,
 ];
 
-/// Dormand-Prince 5(4) simulator for any [`HybridSystem`].
+/// Dormand-Prince 5(4) for any [`HybridSystem`] (see the module documentation).
 ///
 /// ```
-/// use hybrid_sim::{FnSystem, Rk45, SimSettings, ConstantInput};
+/// use hybrid_sim::{ConstantInput, FnSystem, Integrator, Rk45, SimSettings, Start};
 /// let ball = FnSystem::builder(0)
 ///     .mode("flight", 2, |_t, x, _u, dx| { dx[0] = x[1]; dx[1] = -9.81; })
 ///     .guard(0, 0, |x| x[0], |_x, g| { g[0] = 1.0; g[1] = 0.0; }, |x, y| { y[0] = x[0]; y[1] = -0.5 * x[1]; })
 ///     .build().unwrap();
 /// let mut rk = Rk45::new(SimSettings::with_tolerances(1e-10, 1e-12)).unwrap();
-/// let exec = rk.simulate(&ball, &ConstantInput::new(vec![]), 0, 0.0, &[1.0, 0.0], 1.0).unwrap();
+/// let none = ConstantInput::new(vec![]);
+/// let exec = rk.simulate(&ball, &none, &Start::new(0, 0.0, &[1.0, 0.0]), 1.0).unwrap();
 /// assert!((exec.events[0].t - (2.0f64 / 9.81).sqrt()).abs() < 1e-12);
 /// ```
 pub struct Rk45 {
@@ -84,8 +86,14 @@ pub struct Rk45 {
     grad: Vec<f64>,
     graw: Vec<f64>,
     gs: GuardState,
+    /// End of the interval being simulated.
+    t_end: f64,
     /// Length of the interval being simulated (for the domain tolerance).
     span: f64,
+    /// The current step size.
+    h: f64,
+    /// Where in its step the last crossing was (sets the first step after the reset).
+    crossing_theta: Option<f64>,
     /// Near-misses found on the current step.
     grazes: Vec<Graze>,
 }
@@ -107,32 +115,68 @@ impl Rk45 {
             grad: Vec::new(),
             graw: Vec::new(),
             gs: GuardState::default(),
+            t_end: 0.0,
             span: 0.0,
+            h: 0.0,
+            crossing_theta: None,
             grazes: Vec::new(),
         })
     }
 
-    /// The settings.
-    pub fn settings(&self) -> &SimSettings {
+    fn initial_step(&self, n: usize, t: f64) -> f64 {
+        if self.settings.initial_step > 0.0 {
+            return self.settings.initial_step;
+        }
+        let mut d0 = 0.0f64;
+        let mut d1 = 0.0f64;
+        for i in 0..n {
+            let sc = self.settings.atol + self.settings.rtol * self.y[i].abs();
+            d0 = d0.max((self.y[i] / sc).abs());
+            d1 = d1.max((self.k[i] / sc).abs());
+        }
+        let h = if d0 < 1e-5 || d1 < 1e-5 {
+            1e-6
+        } else {
+            0.01 * d0 / d1
+        };
+        h.min((self.t_end - t).max(1e-300))
+            .min(self.settings.max_step.unwrap_or(f64::INFINITY))
+    }
+}
+
+impl<S: HybridSystem + ?Sized> Integrator<S> for Rk45 {
+    fn settings(&self) -> &SimSettings {
         &self.settings
     }
 
-    /// Simulate from `(mode0, x0)` at `t0` to `t_end`; see [`Rk45::simulate_into`].
-    pub fn simulate(
+    fn simulate_into(
         &mut self,
-        sys: &dyn HybridSystem,
+        sys: &S,
         input: &dyn InputSignal,
-        mode0: usize,
-        t0: f64,
-        x0: &[f64],
+        start: &Start,
         t_end: f64,
-    ) -> Result<Execution, SimError> {
-        let mut exec = Execution::new();
-        self.simulate_into(sys, input, mode0, t0, x0, t_end, &mut exec)?;
-        Ok(exec)
+        exec: &mut Execution,
+    ) -> Result<(), SimError> {
+        drive(self, sys, input, start, t_end, exec)
+    }
+}
+
+impl<S: HybridSystem + ?Sized> Stepper<S> for Rk45 {
+    fn settings(&self) -> &SimSettings {
+        &self.settings
     }
 
-    fn resize(&mut self, nmax: usize, p: usize) {
+    fn prepare(
+        &mut self,
+        sys: &S,
+        _input: &dyn InputSignal,
+        t0: f64,
+        t_end: f64,
+    ) -> Result<(), SimError> {
+        let nmax = (0..sys.n_modes())
+            .map(|m| sys.state_dim(m))
+            .max()
+            .unwrap_or(0);
         for v in [
             &mut self.y,
             &mut self.y1,
@@ -145,12 +189,20 @@ impl Rk45 {
         }
         self.k.resize(7 * nmax, 0.0);
         self.r.resize(5 * nmax, 0.0);
-        self.u.resize(p.max(1), 0.0);
+        self.u.resize(sys.input_dim().max(1), 0.0);
+        self.t_end = t_end;
+        self.span = t_end - t0;
+        self.crossing_theta = None;
+        Ok(())
     }
 
-    fn begin_segment(
+    fn state_mut(&mut self) -> &mut [f64] {
+        &mut self.y
+    }
+
+    fn begin(
         &mut self,
-        sys: &dyn HybridSystem,
+        sys: &S,
         input: &dyn InputSignal,
         mode: usize,
         t: f64,
@@ -169,18 +221,8 @@ impl Rk45 {
                 what: "vector field or input",
             });
         }
-        exec.segments.push(Segment {
-            mode,
-            t_start: t,
-            t_end: t,
-            x_start: self.y[..n].to_vec(),
-            x_end: self.y[..n].to_vec(),
-            dense: if self.settings.dense_output {
-                Dense::Rk { steps: Vec::new() }
-            } else {
-                Dense::None
-            },
-        });
+        let dense = Dense::Rk { steps: Vec::new() };
+        push_segment(exec, &self.settings, mode, t, &self.y[..n], dense);
         let (k1, _) = self.k.split_at(n);
         start_segment(
             sys,
@@ -199,102 +241,29 @@ impl Rk45 {
         for j in 0..m {
             self.graw[j] = sys.guard(mode, j, &self.y[..n]);
         }
+        self.h = match self.crossing_theta.take() {
+            Some(th) => self.initial_step(n, t).max(self.h * th.max(1e-3)),
+            None => self.initial_step(n, t),
+        };
         Ok(())
     }
 
-    fn initial_step(&self, n: usize, t: f64, t_end: f64) -> f64 {
-        if self.settings.initial_step > 0.0 {
-            return self.settings.initial_step;
-        }
-        let mut d0 = 0.0f64;
-        let mut d1 = 0.0f64;
-        for i in 0..n {
-            let sc = self.settings.atol + self.settings.rtol * self.y[i].abs();
-            d0 = d0.max((self.y[i] / sc).abs());
-            d1 = d1.max((self.k[i] / sc).abs());
-        }
-        let h = if d0 < 1e-5 || d1 < 1e-5 {
-            1e-6
-        } else {
-            0.01 * d0 / d1
-        };
-        h.min((t_end - t).max(1e-300))
-            .min(self.settings.max_step.unwrap_or(f64::INFINITY))
-    }
-
-    /// Simulate from `(mode0, x0)` at `t0` to `t_end` into `exec` (cleared first). On error, `exec`
-    /// holds the execution up to the failure.
-    #[allow(clippy::too_many_arguments)]
-    pub fn simulate_into(
+    fn advance(
         &mut self,
-        sys: &dyn HybridSystem,
+        sys: &S,
         input: &dyn InputSignal,
-        mode0: usize,
-        t0: f64,
-        x0: &[f64],
-        t_end: f64,
+        mode: usize,
+        mut t: f64,
+        t_stop: f64,
+        is_bp: bool,
         exec: &mut Execution,
-    ) -> Result<(), SimError> {
-        exec.clear();
+    ) -> Result<Advance, SimError> {
+        let n = sys.state_dim(mode);
         let p = sys.input_dim();
-        if mode0 >= sys.n_modes() {
-            return Err(SimError::InvalidArgument(format!(
-                "initial mode {mode0} does not exist ({} modes)",
-                sys.n_modes()
-            )));
-        }
-        if input.dim() != p {
-            return Err(SimError::InvalidArgument(format!(
-                "input dimension {} differs from the system's {p}",
-                input.dim()
-            )));
-        }
-        if !(t0.is_finite() && t_end.is_finite() && t_end >= t0) {
-            return Err(SimError::InvalidArgument(format!(
-                "need finite times with t_end >= t0 (t0 = {t0}, t_end = {t_end})"
-            )));
-        }
-        if x0.len() != sys.state_dim(mode0) {
-            return Err(SimError::InvalidArgument(format!(
-                "initial state has {} entries, mode {mode0} has dimension {}",
-                x0.len(),
-                sys.state_dim(mode0)
-            )));
-        }
-        if let Some(k) = x0.iter().position(|v| !v.is_finite()) {
-            return Err(SimError::InvalidArgument(format!(
-                "initial state entry {k} is not finite"
-            )));
-        }
-        let bps = input.breakpoints();
-        if let Some(k) = bps.windows(2).position(|w| !(w[1] >= w[0])) {
-            return Err(SimError::InvalidArgument(format!(
-                "input breakpoints not sorted at index {k}"
-            )));
-        }
-        let nmax = (0..sys.n_modes())
-            .map(|m| sys.state_dim(m))
-            .max()
-            .unwrap_or(0);
-        self.resize(nmax, p);
-
-        let mut mode = mode0;
-        let mut t = t0;
-        self.span = t_end - t0;
-        self.y[..x0.len()].copy_from_slice(x0);
-        self.begin_segment(sys, input, mode, t, exec)?;
-        let mut h = self.initial_step(x0.len(), t, t_end);
         let s = self.settings.clone();
-
-        while t < t_end {
-            let n = sys.state_dim(mode);
-            let k_idx = bps.partition_point(|&b| b <= t);
-            let (t_stop, is_bp) = if k_idx < bps.len() && bps[k_idx] < t_end {
-                (bps[k_idx], true)
-            } else {
-                (t_end, false)
-            };
-            let t_stop_left = if is_bp { t_stop.next_down() } else { t_stop };
+        let t_stop_left = if is_bp { t_stop.next_down() } else { t_stop };
+        let mut h = self.h;
+        while t < t_stop {
             h = h.min(s.max_step.unwrap_or(f64::INFINITY));
             let mut landing = false;
             if t + h >= t_stop - 1e-10 * h {
@@ -310,7 +279,7 @@ impl Rk45 {
                         sys.vector_field(mode, t, &self.y[..n], &self.u[..p], &mut self.k[..n]);
                         exec.stats.f_evals += 1;
                     }
-                    continue;
+                    break;
                 }
                 return Err(SimError::StepSizeTooSmall { t, mode, h });
             }
@@ -522,31 +491,21 @@ impl Rk45 {
             exec.grazes
                 .extend(self.grazes.drain(..).filter(|gz| gz.t < t_cut));
             if let Some((j, th)) = best {
+                // Crossing at t + th h: the step's interpolant covers it; leave x- in the state.
                 let te = if th >= 1.0 { t1 } else { t + th * h };
-                let mut xm = vec![0.0; n];
+                if let Some(seg) = exec.segments.last_mut()
+                    && let Dense::Rk { steps, .. } = &mut seg.dense
+                {
+                    push_step(steps, t, h, &self.r[..5 * n]);
+                }
                 if th >= 1.0 {
-                    xm.copy_from_slice(&self.y1[..n]);
+                    self.y[..n].copy_from_slice(&self.y1[..n]);
                 } else {
-                    interp(&self.r, n, th, &mut xm);
+                    interp(&self.r, n, th, &mut self.y[..n]);
                 }
-                if let Some(seg) = exec.segments.last_mut() {
-                    if let Dense::Rk { steps, .. } = &mut seg.dense {
-                        push_step(steps, t, h, &self.r[..5 * n]);
-                    }
-                    seg.t_end = te;
-                    seg.x_end.clear();
-                    seg.x_end.extend_from_slice(&xm);
-                }
-                let ev = make_event(sys, &s, input, exec, mode, j, te, &xm)?;
-                let target = ev.mode_after;
-                let nt = ev.x_plus.len();
-                self.y[..nt].copy_from_slice(&ev.x_plus);
-                record_event(exec, &s, ev)?;
-                mode = target;
-                t = te;
-                self.begin_segment(sys, input, mode, t, exec)?;
-                h = self.initial_step(nt, t, t_end).max(h * th.max(1e-3));
-                continue;
+                self.h = h;
+                self.crossing_theta = Some(th);
+                return Ok(Advance::Crossing { guard: j, t: te });
             }
             // Accept.
             if let Some(seg) = exec.segments.last_mut()
@@ -578,13 +537,8 @@ impl Rk45 {
             }
             h *= fac;
         }
-        let n = sys.state_dim(mode);
-        if let Some(seg) = exec.segments.last_mut() {
-            seg.t_end = t;
-            seg.x_end.clear();
-            seg.x_end.extend_from_slice(&self.y[..n]);
-        }
-        Ok(())
+        self.h = h;
+        Ok(Advance::Reached(t))
     }
 }
 

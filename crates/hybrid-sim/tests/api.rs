@@ -3,7 +3,7 @@
 use hybrid_sim::examples::{AERIAL, GROUND, HopperParams, hopper};
 use hybrid_sim::{
     AffineMode, ConstantInput, ExactFlow, FnSystem, HybridSystem, HyperplaneGuard, InputSignal,
-    PiecewiseConstant, PiecewiseLinear, PwaHybrid, Rk45, SimError, SimSettings,
+    Integrator, PiecewiseConstant, PiecewiseLinear, PwaHybrid, Rk45, SimError, SimSettings, Start,
 };
 use ndarray::Array2;
 use pwa_core::dense::expm;
@@ -92,10 +92,10 @@ fn closure_system_matches_pwa_system() {
     let input = PiecewiseLinear::new(1, vec![0.0, 0.1, 0.2], vec![2000.0, 9000.0, 4000.0]).unwrap();
     let mut rk = Rk45::new(SimSettings::with_tolerances(1e-10, 1e-12)).unwrap();
     let a = rk
-        .simulate(&pwa, &input, GROUND, 0.0, &[-6.0, 0.0], 0.3)
+        .simulate(&pwa, &input, &Start::new(GROUND, 0.0, &[-6.0, 0.0]), 0.3)
         .unwrap();
     let b = rk
-        .simulate(&fns, &input, GROUND, 0.0, &[-6.0, 0.0], 0.3)
+        .simulate(&fns, &input, &Start::new(GROUND, 0.0, &[-6.0, 0.0]), 0.3)
         .unwrap();
     assert!(a.events.len() >= 2);
     assert_eq!(a.events.len(), b.events.len());
@@ -103,8 +103,10 @@ fn closure_system_matches_pwa_system() {
         assert!((ea.t - eb.t).abs() < 1e-12);
     }
     // The exact flow handles the piecewise-linear input (degree 1) the same way.
-    let mut ex = ExactFlow::new(&pwa, SimSettings::default()).unwrap();
-    let c = ex.simulate(&input, GROUND, 0.0, &[-6.0, 0.0], 0.3).unwrap();
+    let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
+    let c = ex
+        .simulate(&pwa, &input, &Start::new(GROUND, 0.0, &[-6.0, 0.0]), 0.3)
+        .unwrap();
     assert_eq!(a.events.len(), c.events.len());
     for (ea, ec) in a.events.iter().zip(&c.events) {
         assert!((ea.t - ec.t).abs() < 1e-8, "{} vs {}", ea.t, ec.t);
@@ -118,10 +120,12 @@ fn saltation_matrices_give_the_flow_derivative() {
     let p = params();
     let sys = hopper(&p).unwrap();
     let input = ConstantInput::new(vec![1500.0]);
-    let mut ex = ExactFlow::new(&sys, SimSettings::default()).unwrap();
+    let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
     let x0 = [-6.0, 10.0];
     let t_end = 0.25;
-    let exec = ex.simulate(&input, GROUND, 0.0, &x0, t_end).unwrap();
+    let exec = ex
+        .simulate(&sys, &input, &Start::new(GROUND, 0.0, &x0), t_end)
+        .unwrap();
     assert!(exec.events.len() >= 3);
     let mut phi = Array2::<f64>::eye(2);
     for (k, seg) in exec.segments.iter().enumerate() {
@@ -138,8 +142,12 @@ fn saltation_matrices_give_the_flow_derivative() {
         let mut xm = x0;
         xp[j] += h[j];
         xm[j] -= h[j];
-        let ep = ex.simulate(&input, GROUND, 0.0, &xp, t_end).unwrap();
-        let em = ex.simulate(&input, GROUND, 0.0, &xm, t_end).unwrap();
+        let ep = ex
+            .simulate(&sys, &input, &Start::new(GROUND, 0.0, &xp), t_end)
+            .unwrap();
+        let em = ex
+            .simulate(&sys, &input, &Start::new(GROUND, 0.0, &xm), t_end)
+            .unwrap();
         assert_eq!(ep.events.len(), exec.events.len());
         assert_eq!(em.events.len(), exec.events.len());
         for i in 0..2 {
@@ -211,10 +219,10 @@ fn failures_are_reported() {
     let p = params();
     let sys = hopper(&p).unwrap();
     let input = ConstantInput::new(vec![0.0]);
-    let mut ex = ExactFlow::new(&sys, SimSettings::default()).unwrap();
+    let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
     // Start in the ground mode above the leg length: outside its domain.
     let err = ex
-        .simulate(&input, GROUND, 0.0, &[2.0, 0.0], 0.1)
+        .simulate(&sys, &input, &Start::new(GROUND, 0.0, &[2.0, 0.0]), 0.1)
         .unwrap_err();
     assert!(
         matches!(
@@ -229,30 +237,34 @@ fn failures_are_reported() {
     );
     let mut rk = Rk45::new(SimSettings::default()).unwrap();
     let err = rk
-        .simulate(&sys, &input, GROUND, 0.0, &[2.0, 0.0], 0.1)
+        .simulate(&sys, &input, &Start::new(GROUND, 0.0, &[2.0, 0.0]), 0.1)
         .unwrap_err();
     assert!(matches!(err, SimError::OutsideDomain { .. }), "{err:?}");
     // Bad arguments.
     assert!(matches!(
-        ex.simulate(&input, 5, 0.0, &[0.0, 0.0], 0.1),
+        ex.simulate(&sys, &input, &Start::new(5, 0.0, &[0.0, 0.0]), 0.1),
         Err(SimError::InvalidArgument(_))
     ));
     assert!(matches!(
-        ex.simulate(&input, GROUND, 0.0, &[0.0], 0.1),
+        ex.simulate(&sys, &input, &Start::new(GROUND, 0.0, &[0.0]), 0.1),
         Err(SimError::InvalidArgument(_))
     ));
     assert!(matches!(
         ex.simulate(
+            &sys,
             &ConstantInput::new(vec![1.0, 2.0]),
-            GROUND,
-            0.0,
-            &[0.0, 0.0],
+            &Start::new(GROUND, 0.0, &[0.0, 0.0]),
             0.1
         ),
         Err(SimError::InvalidArgument(_))
     ));
     assert!(matches!(
-        ex.simulate(&input, GROUND, 0.0, &[f64::NAN, 0.0], 0.1),
+        ex.simulate(
+            &sys,
+            &input,
+            &Start::new(GROUND, 0.0, &[f64::NAN, 0.0]),
+            0.1
+        ),
         Err(SimError::InvalidArgument(_))
     ));
     // Bad model data.
@@ -286,15 +298,17 @@ fn tangency_is_reported() {
     sys.add_guard(0, HyperplaneGuard::identity_reset(vec![0.0, 1.0], 0.0, 1))
         .unwrap();
     let none = ConstantInput::new(vec![]);
-    let mut ex = ExactFlow::new(&sys, SimSettings::default()).unwrap();
-    let err = ex.simulate(&none, 0, 0.0, &[-1.0, 0.5], 2.0).unwrap_err();
+    let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
+    let err = ex
+        .simulate(&sys, &none, &Start::new(0, 0.0, &[-1.0, 0.5]), 2.0)
+        .unwrap_err();
     match err {
         SimError::GuardTangency { t, .. } => assert!((t - 1.0).abs() < 0.5, "at {t}"),
         other => panic!("expected a tangency, got {other:?}"),
     }
     // Runge-Kutta either reports it or sees no crossing (the contact is not a crossing).
     let mut rk = Rk45::new(SimSettings::with_tolerances(1e-10, 1e-12)).unwrap();
-    match rk.simulate(&sys, &none, 0, 0.0, &[-1.0, 0.5], 2.0) {
+    match rk.simulate(&sys, &none, &Start::new(0, 0.0, &[-1.0, 0.5]), 2.0) {
         Ok(exec) => assert!(exec.events.is_empty()),
         Err(e) => assert!(matches!(e, SimError::GuardTangency { .. }), "{e:?}"),
     }
@@ -344,8 +358,10 @@ fn sampling_at_200_hz_reports_modes() {
     let p = params();
     let sys = hopper(&p).unwrap();
     let input = ConstantInput::new(vec![3000.0]);
-    let mut ex = ExactFlow::new(&sys, SimSettings::default()).unwrap();
-    let exec = ex.simulate(&input, GROUND, 0.0, &[-6.0, 0.0], 0.5).unwrap();
+    let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
+    let exec = ex
+        .simulate(&sys, &input, &Start::new(GROUND, 0.0, &[-6.0, 0.0]), 0.5)
+        .unwrap();
     let s = exec.sample(200.0);
     assert_eq!(s.t.len(), 101);
     for k in 0..s.t.len() {
@@ -388,10 +404,14 @@ fn simultaneous_events_are_deterministic() {
     sys.add_guard(0, HyperplaneGuard::identity_reset(vec![1.0, 0.0], -0.5, 1))
         .unwrap();
     let none = ConstantInput::new(vec![]);
-    let mut ex = ExactFlow::new(&sys, SimSettings::default()).unwrap();
-    let a = ex.simulate(&none, 0, 0.0, &[2.0, 0.0], 1.0).unwrap();
+    let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
+    let a = ex
+        .simulate(&sys, &none, &Start::new(0, 0.0, &[2.0, 0.0]), 1.0)
+        .unwrap();
     let mut rk = Rk45::new(SimSettings::with_tolerances(1e-10, 1e-12)).unwrap();
-    let b = rk.simulate(&sys, &none, 0, 0.0, &[2.0, 0.0], 1.0).unwrap();
+    let b = rk
+        .simulate(&sys, &none, &Start::new(0, 0.0, &[2.0, 0.0]), 1.0)
+        .unwrap();
     for e in [&a.events[0], &b.events[0]] {
         assert_eq!((e.guard, e.mode_after), (0, 2));
         assert!((e.t - (3.0f64 / 9.81).sqrt()).abs() < 1e-10);
@@ -420,10 +440,14 @@ fn modes_with_different_dimensions() {
     )
     .unwrap();
     let none = ConstantInput::new(vec![]);
-    let mut ex = ExactFlow::new(&sys, SimSettings::default()).unwrap();
-    let a = ex.simulate(&none, 0, 0.0, &[1.0, 0.0], 1.0).unwrap();
+    let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
+    let a = ex
+        .simulate(&sys, &none, &Start::new(0, 0.0, &[1.0, 0.0]), 1.0)
+        .unwrap();
     let mut rk = Rk45::new(SimSettings::with_tolerances(1e-10, 1e-12)).unwrap();
-    let b = rk.simulate(&sys, &none, 0, 0.0, &[1.0, 0.0], 1.0).unwrap();
+    let b = rk
+        .simulate(&sys, &none, &Start::new(0, 0.0, &[1.0, 0.0]), 1.0)
+        .unwrap();
     for exec in [&a, &b] {
         assert_eq!(exec.events.len(), 1);
         let e = &exec.events[0];

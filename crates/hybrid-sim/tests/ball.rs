@@ -1,6 +1,8 @@
 //! Bouncing ball with restitution c < 1 against its closed form, and the Zeno limit.
 
-use hybrid_sim::{ConstantInput, ExactFlow, Execution, Rk45, SimError, SimSettings, examples};
+use hybrid_sim::{
+    ConstantInput, ExactFlow, Execution, Integrator, Rk45, SimError, SimSettings, Start, examples,
+};
 
 const G: f64 = 9.81;
 const H0: f64 = 1.0;
@@ -50,11 +52,13 @@ fn exact_flow_matches_closed_form_and_reports_zeno() {
     let ball = examples::bouncing_ball(G, c).unwrap();
     let t0 = (2.0 * H0 / G).sqrt();
     let t_inf = t0 + 2.0 * c * G * t0 / (G * (1.0 - c));
-    let mut sim = ExactFlow::new(&ball, SimSettings::default()).unwrap();
+    let mut sim = ExactFlow::new(SimSettings::default()).unwrap();
     let none = ConstantInput::new(vec![]);
     // Before the accumulation point: no error, closed form to 1e-10.
     let t_stop = t_inf - 0.05;
-    let exec = sim.simulate(&none, 0, 0.0, &[H0, 0.0], t_stop).unwrap();
+    let exec = sim
+        .simulate(&ball, &none, &Start::new(0, 0.0, &[H0, 0.0]), t_stop)
+        .unwrap();
     check_against_closed_form(&exec, c, 1e-10);
     // Number of impacts before t_stop from the closed form.
     let expected = closed_form(c, 200)
@@ -65,7 +69,13 @@ fn exact_flow_matches_closed_form_and_reports_zeno() {
     // Across the accumulation point: Zeno reported near t_inf, events before it still exact.
     let mut exec = Execution::new();
     let err = sim
-        .simulate_into(&none, 0, 0.0, &[H0, 0.0], t_inf + 1.0, &mut exec)
+        .simulate_into(
+            &ball,
+            &none,
+            &Start::new(0, 0.0, &[H0, 0.0]),
+            t_inf + 1.0,
+            &mut exec,
+        )
         .unwrap_err();
     match err {
         SimError::Zeno { t, events, .. } => {
@@ -90,7 +100,7 @@ fn runge_kutta_matches_closed_form_and_reports_zeno() {
     let none = ConstantInput::new(vec![]);
     let t_stop = t_inf - 1e-3;
     let exec = rk
-        .simulate(&ball, &none, 0, 0.0, &[H0, 0.0], t_stop)
+        .simulate(&ball, &none, &Start::new(0, 0.0, &[H0, 0.0]), t_stop)
         .unwrap();
     check_against_closed_form(&exec, c, 1e-10);
     let expected = closed_form(c, 200)
@@ -100,7 +110,13 @@ fn runge_kutta_matches_closed_form_and_reports_zeno() {
     assert_eq!(exec.events.len(), expected);
     let mut exec = Execution::new();
     let err = rk
-        .simulate_into(&ball, &none, 0, 0.0, &[H0, 0.0], t_inf + 1.0, &mut exec)
+        .simulate_into(
+            &ball,
+            &none,
+            &Start::new(0, 0.0, &[H0, 0.0]),
+            t_inf + 1.0,
+            &mut exec,
+        )
         .unwrap_err();
     assert!(matches!(err, SimError::Zeno { .. }), "got {err:?}");
     check_against_closed_form(&exec, c, 1e-10);
@@ -115,14 +131,13 @@ fn zeno_window_setting_is_respected() {
         zeno_window: 0.05,
         ..SimSettings::default()
     };
-    let mut sim = ExactFlow::new(&ball, settings).unwrap();
+    let mut sim = ExactFlow::new(settings).unwrap();
     let mut exec = Execution::new();
     let err = sim
         .simulate_into(
+            &ball,
             &ConstantInput::new(vec![]),
-            0,
-            0.0,
-            &[H0, 0.0],
+            &Start::new(0, 0.0, &[H0, 0.0]),
             100.0,
             &mut exec,
         )

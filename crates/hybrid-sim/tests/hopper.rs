@@ -4,7 +4,9 @@
 //! ground (leg touch-down) height l = 1 mm, gravity 9810 mm/s^2.
 
 use hybrid_sim::examples::{AERIAL, GROUND, HopperParams, hopper, hopper_reference};
-use hybrid_sim::{ConstantInput, ExactFlow, Execution, PiecewiseConstant, Rk45, SimSettings};
+use hybrid_sim::{
+    ConstantInput, ExactFlow, Execution, Integrator, PiecewiseConstant, Rk45, SimSettings, Start,
+};
 
 const M: f64 = 1.0;
 const GRAV: f64 = 9810.0;
@@ -61,8 +63,10 @@ fn constant_input_exact_flow_and_rk_match_closed_form() {
     let x0 = [-5.0, 0.0]; // maximum compression
     let t_end = 0.6;
     let input = ConstantInput::new(vec![u]);
-    let mut exact = ExactFlow::new(&sys, SimSettings::default()).unwrap();
-    let exec = exact.simulate(&input, GROUND, 0.0, &x0, t_end).unwrap();
+    let mut exact = ExactFlow::new(SimSettings::default()).unwrap();
+    let exec = exact
+        .simulate(&sys, &input, &Start::new(GROUND, 0.0, &x0), t_end)
+        .unwrap();
     let (te, xe) = compare(&exec, &p, u, x0, t_end);
     assert!(
         te < 1e-9 && xe < 1e-9,
@@ -70,7 +74,9 @@ fn constant_input_exact_flow_and_rk_match_closed_form() {
     );
     for (rtol, bound) in [(1e-6, 1e-4), (1e-10, 1e-8)] {
         let mut rk = Rk45::new(SimSettings::with_tolerances(rtol, rtol * 1e-2)).unwrap();
-        let exec = rk.simulate(&sys, &input, GROUND, 0.0, &x0, t_end).unwrap();
+        let exec = rk
+            .simulate(&sys, &input, &Start::new(GROUND, 0.0, &x0), t_end)
+            .unwrap();
         let (te, xe) = compare(&exec, &p, u, x0, t_end);
         assert!(
             te < bound && xe < bound,
@@ -89,8 +95,10 @@ fn piecewise_constant_input_exact_flow_matches_closed_form() {
     let knots: Vec<f64> = (0..40).map(|k| k as f64 * 0.005).collect();
     let input = PiecewiseConstant::new(1, knots.clone(), values.clone()).unwrap();
     let x0 = [-6.0, 0.0];
-    let mut exact = ExactFlow::new(&sys, SimSettings::default()).unwrap();
-    let exec = exact.simulate(&input, GROUND, 0.0, &x0, 0.2).unwrap();
+    let mut exact = ExactFlow::new(SimSettings::default()).unwrap();
+    let exec = exact
+        .simulate(&sys, &input, &Start::new(GROUND, 0.0, &x0), 0.2)
+        .unwrap();
     let (events, mode, xf) = hopper_reference(&p, GROUND, x0, 0.0, 0.2, &knots, &values);
     assert!(events.len() >= 2);
     assert_eq!(exec.events.len(), events.len());
@@ -118,8 +126,10 @@ fn energy_conserved_over_100_hops_without_damping() {
     let input = ConstantInput::new(vec![u]);
     let x0 = [-5.0, 0.0];
     let e0 = energy(&p, GROUND, u, &x0);
-    let mut exact = ExactFlow::new(&sys, SimSettings::default()).unwrap();
-    let exec = exact.simulate(&input, GROUND, 0.0, &x0, 12.0).unwrap();
+    let mut exact = ExactFlow::new(SimSettings::default()).unwrap();
+    let exec = exact
+        .simulate(&sys, &input, &Start::new(GROUND, 0.0, &x0), 12.0)
+        .unwrap();
     let hops = exec
         .events
         .iter()
@@ -160,11 +170,11 @@ fn short_flights_are_found_by_the_exact_flow() {
     let sys = hopper(&p).unwrap();
     let u = 0.0;
     let input = ConstantInput::new(vec![u]);
-    let mut exact = ExactFlow::new(&sys, SimSettings::default()).unwrap();
+    let mut exact = ExactFlow::new(SimSettings::default()).unwrap();
     for flight in [9e-3, 1e-3, 3e-4, 1e-4, 9e-5, 5e-5, 3e-5] {
         let (x0, t_lift, t_land) = grazing_start(&p, u, flight);
         let exec = exact
-            .simulate(&input, GROUND, 0.0, &x0, t_land + 0.01)
+            .simulate(&sys, &input, &Start::new(GROUND, 0.0, &x0), t_land + 0.01)
             .unwrap();
         assert!(exec.events.len() >= 2, "flight of {flight} s missed");
         let (lift, land) = (&exec.events[0], &exec.events[1]);
@@ -200,7 +210,7 @@ fn short_flights_with_runge_kutta() {
         for flight in [9e-3, 1e-3, 3e-4, 1e-4, 3e-5] {
             let (x0, t_lift, t_land) = grazing_start(&p, u, flight);
             let exec = rk
-                .simulate(&sys, &input, GROUND, 0.0, &x0, t_land + 0.01)
+                .simulate(&sys, &input, &Start::new(GROUND, 0.0, &x0), t_land + 0.01)
                 .unwrap();
             assert!(
                 exec.events.len() >= 2,

@@ -1,8 +1,8 @@
 //! Property tests on random affine modes.
 
 use hybrid_sim::{
-    AffineMode, ConstantInput, ExactFlow, Execution, HybridSystem, HyperplaneGuard,
-    PiecewiseConstant, PwaHybrid, Rk45, SimSettings, affine_flow_constant,
+    AffineMode, ConstantInput, ExactFlow, Execution, HybridSystem, HyperplaneGuard, Integrator,
+    PiecewiseConstant, PwaHybrid, Rk45, SimSettings, Start, affine_flow_constant,
 };
 use proptest::prelude::*;
 
@@ -63,10 +63,10 @@ proptest! {
         prop_assume!(g0 > 0.05);
         let input = PiecewiseConstant::uniform(1, 0.0, 0.25, us).unwrap();
         let t_end = 3.0;
-        let mut exact = ExactFlow::new(&sys, SimSettings::default()).unwrap();
-        let ex = exact.simulate(&input, 0, 0.0, &x0, t_end);
+        let mut exact = ExactFlow::new(SimSettings::default()).unwrap();
+        let ex = exact.simulate(&sys, &input, &Start::new(0, 0.0, &x0), t_end);
         let mut rk = Rk45::new(SimSettings::with_tolerances(1e-11, 1e-13)).unwrap();
-        let rr = rk.simulate(&sys, &input, 0, 0.0, &x0, t_end);
+        let rr = rk.simulate(&sys, &input, &Start::new(0, 0.0, &x0), t_end);
         // Sliding along the line (both fields pushing into it) is Zeno for both; skip those.
         let (ex, rr) = match (ex, rr) {
             (Ok(a), Ok(b)) => (a, b),
@@ -154,8 +154,8 @@ proptest! {
         sys.add_mode(mode.clone()).unwrap();
         sys.add_mode(mode).unwrap();
         sys.add_guard(0, HyperplaneGuard::identity_reset(normal.to_vec(), offset, 1)).unwrap();
-        let mut exact = ExactFlow::new(&sys, SimSettings::default()).unwrap();
-        let exec = exact.simulate(&ConstantInput::new(u.to_vec()), 0, 0.0, &x0, 1.0).unwrap();
+        let mut exact = ExactFlow::new(SimSettings::default()).unwrap();
+        let exec = exact.simulate(&sys, &ConstantInput::new(u.to_vec()), &Start::new(0, 0.0, &x0), 1.0).unwrap();
         prop_assert!(!exec.events.is_empty(), "dip of depth {:e} at {} missed", eps, tm);
         let t_found = exec.events[0].t;
         prop_assert!((t_found - hi).abs() < 1e-9 + 1e-3 * half,

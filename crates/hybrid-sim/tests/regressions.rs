@@ -2,8 +2,8 @@
 
 use hybrid_sim::examples::{AERIAL, HopperParams, hopper};
 use hybrid_sim::{
-    AffineMode, ConstantInput, ExactFlow, Execution, HyperplaneGuard, PwaHybrid, Rk45, SimError,
-    SimSettings,
+    AffineMode, ConstantInput, ExactFlow, Execution, HyperplaneGuard, Integrator, PwaHybrid, Rk45,
+    SimError, SimSettings, Start,
 };
 
 /// A ball in the plane, state `(h, v, x, vx)`, under gravity 9.81: a floor `h >= 0` (reset
@@ -57,7 +57,7 @@ fn last_segment_without_dense_steps_evaluates() {
     let x0 = [50.0, 0.0, 1e-14, 2.0];
     let exec = Rk45::new(SimSettings::default())
         .unwrap()
-        .simulate(&sys, &none, 0, 0.0, &x0, 5.0)
+        .simulate(&sys, &none, &Start::new(0, 0.0, &x0), 5.0)
         .unwrap();
     let last_event = exec.events.last().unwrap();
     assert_eq!(last_event.guard, 1, "the wall is hit last");
@@ -115,12 +115,15 @@ fn ceiling(c: f64) -> PwaHybrid {
 fn both(sys: &PwaHybrid) -> [Result<Execution, SimError>; 2] {
     let none = ConstantInput::new(vec![]);
     [
-        ExactFlow::new(sys, SimSettings::default())
-            .unwrap()
-            .simulate(&none, 0, 0.0, &[0.0, 2.0], 2.0),
+        ExactFlow::new(SimSettings::default()).unwrap().simulate(
+            sys,
+            &none,
+            &Start::new(0, 0.0, &[0.0, 2.0]),
+            2.0,
+        ),
         Rk45::new(SimSettings::with_tolerances(1e-12, 1e-14))
             .unwrap()
-            .simulate(sys, &none, 0, 0.0, &[0.0, 2.0], 2.0),
+            .simulate(sys, &none, &Start::new(0, 0.0, &[0.0, 2.0]), 2.0),
     ]
 }
 
@@ -174,9 +177,9 @@ fn hopper_params() -> HopperParams {
 fn on_the_guard_moving_out_is_named_and_the_tolerance_is_relative() {
     let sys = hopper(&hopper_params()).unwrap();
     let input = ConstantInput::new(vec![0.0]);
-    let mut ex = ExactFlow::new(&sys, SimSettings::default()).unwrap();
+    let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
     let err = ex
-        .simulate(&input, AERIAL, 0.0, &[1.0, -1.0], 0.1)
+        .simulate(&sys, &input, &Start::new(AERIAL, 0.0, &[1.0, -1.0]), 0.1)
         .unwrap_err();
     match &err {
         SimError::LeavesDomain {
@@ -190,11 +193,16 @@ fn on_the_guard_moving_out_is_named_and_the_tolerance_is_relative() {
     assert!(err.to_string().contains("dg/dt = -1e0"), "{err}");
     let mut rk = Rk45::new(SimSettings::default()).unwrap();
     let err = rk
-        .simulate(&sys, &input, AERIAL, 0.0, &[1.0, -1.0], 0.1)
+        .simulate(&sys, &input, &Start::new(AERIAL, 0.0, &[1.0, -1.0]), 0.1)
         .unwrap_err();
     assert!(matches!(err, SimError::LeavesDomain { .. }), "{err:?}");
     let exec = ex
-        .simulate(&input, AERIAL, 0.0, &[1.0 + 1e-12, -1.0], 0.1)
+        .simulate(
+            &sys,
+            &input,
+            &Start::new(AERIAL, 0.0, &[1.0 + 1e-12, -1.0]),
+            0.1,
+        )
         .unwrap();
     assert!(
         exec.events[0].t < 2e-12,
@@ -202,7 +210,12 @@ fn on_the_guard_moving_out_is_named_and_the_tolerance_is_relative() {
         exec.events[0].t
     );
     let exec = rk
-        .simulate(&sys, &input, AERIAL, 0.0, &[1.0 + 1e-12, -1.0], 0.1)
+        .simulate(
+            &sys,
+            &input,
+            &Start::new(AERIAL, 0.0, &[1.0 + 1e-12, -1.0]),
+            0.1,
+        )
         .unwrap();
     assert!(
         exec.events[0].t < 2e-12,
