@@ -2,7 +2,7 @@
 //!
 //! 1. One gradient (forward simulation + costate pass) over one forward simulation, both
 //!    through hybrid-sim's exact flow, on the hopper's 100 ms window from maximum compression
-//!    with 20 piecewise-constant inputs (targets: ratio <= 3, gradient <= 60 us).
+//!    with 20 piecewise-constant inputs (targets: ratio <= 2, gradient <= 30 us).
 //! 2. One optimization (maximize the height at 100 ms under input bounds) with argmin's
 //!    L-BFGS (sine change of variables) and basin's L-BFGS-B, side by side.
 //! 3. Why the jump term matters: the gradient without the saltation correction (DR only).
@@ -10,12 +10,13 @@
 use std::time::Instant;
 
 use hybrid_adjoint::{
-    BoundMap, BoxBounds, CostGradient, CostateWorkspace, ExtremizeFinal, ForwardModel, InputSignal,
-    Objective, OptimSettings, PiecewiseConstant, SimExact, Solver, Trajectory, Window,
-    pwa_gradient,
+    Adjoint, BoundMap, BoxBounds, ExtremizeFinal, Gradient, Objective, OptimSettings, Solver,
+    Window,
 };
 use hybrid_sim::examples::{GROUND, HopperParams, hopper};
-use hybrid_sim::{ExactFlow, Execution, Integrator, SimSettings, Start};
+use hybrid_sim::{
+    ExactFlow, Execution, InputSignal, Integrator, PiecewiseConstant, SimSettings, Start,
+};
 
 /// Options of this task.
 #[derive(clap::Args, Debug)]
@@ -42,6 +43,32 @@ fn params() -> HopperParams {
     }
 }
 
+/// Medians over `batches` of the time per call of `f` and of `g`, timed in alternating batches
+/// (so that a change of machine load affects both alike and their ratio is stable).
+fn paired_median_times(
+    reps: usize,
+    batches: usize,
+    mut f: impl FnMut(),
+    mut g: impl FnMut(),
+) -> (f64, f64) {
+    let mut tf = Vec::with_capacity(batches);
+    let mut tg = Vec::with_capacity(batches);
+    for _ in 0..batches {
+        for (times, h) in [(&mut tf, &mut f as &mut dyn FnMut()), (&mut tg, &mut g)] {
+            let t = Instant::now();
+            for _ in 0..reps {
+                h();
+            }
+            times.push(t.elapsed().as_secs_f64() / reps as f64);
+        }
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(|a, b| a.total_cmp(b));
+        v[v.len() / 2]
+    };
+    (median(&mut tf), median(&mut tg))
+}
+
 fn median_time<F: FnMut()>(reps: usize, batches: usize, mut f: F) -> f64 {
     let mut v: Vec<f64> = (0..batches)
         .map(|_| {
@@ -65,72 +92,67 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (t0, tf) = (0.0, 0.1);
     let nominal = p.mass * p.gravity * 1.5;
     let input = PiecewiseConstant::uniform(1, t0, (tf - t0) / 20.0, vec![nominal; 20])?;
-    let model = SimExact::new(sys.clone(), SimSettings::default())?;
+    let start = Start::new(GROUND, t0, &x0);
 
     // --- 1. gradient vs forward ---
     let mut flow = ExactFlow::new(SimSettings::default())?;
     let mut exec = Execution::default();
-    flow.simulate_into(&sys, &input, &Start::new(GROUND, t0, &x0), tf, &mut exec)?;
+    flow.simulate_into(&sys, &input, &start, tf, &mut exec)?;
     println!(
         "hopper window: {} transitions ({} segments), 20 piecewise-constant inputs",
         exec.events.len(),
         exec.segments.len()
     );
-    let t_fwd = median_time(args.reps, args.batches, || {
-        flow.simulate_into(&sys, &input, &Start::new(GROUND, t0, &x0), tf, &mut exec)
+    let mut adjoint = Adjoint::default();
+    let mut g = Gradient::default();
+    let dphi = [-1.0, 0.0];
+    let t_back = median_time(args.reps, args.batches, || {
+        adjoint
+            .gradient(&sys, &exec, &input, &dphi, &[], &mut g)
             .unwrap();
     });
-    let mut tr = Trajectory::default();
-    let mut ws = CostateWorkspace::default();
-    let mut g = CostGradient::default();
-    let dphi = [-1.0, 0.0];
-    model.simulate(t0, &x0, GROUND, tf, &input, &[], &mut tr)?;
-    let t_back = median_time(args.reps, args.batches, || {
-        pwa_gradient(model.system(), &tr, &input, &dphi, &[], &mut ws, &mut g).unwrap();
-    });
     let window = Window {
-        t0,
-        tf,
-        mode0: GROUND,
-        x0: x0.clone(),
+        start: start.clone(),
+        t_end: tf,
         input: input.clone(),
     };
     let prob = ExtremizeFinal::maximize_component(
-        SimExact::new(sys.clone(), SimSettings::default())?,
+        sys.clone(),
+        ExactFlow::new(SimSettings::default())?,
         window,
         0,
     )?;
     let theta = input.params().to_vec();
     let mut grad = vec![0.0; 20];
-    let t_grad = median_time(args.reps, args.batches, || {
-        prob.cost_gradient(&theta, &mut grad).unwrap();
-    });
-    let t_cost = median_time(args.reps, args.batches, || {
-        model
-            .simulate(t0, &x0, GROUND, tf, &input, &[], &mut tr)
-            .unwrap();
-    });
+    let mut exec2 = Execution::default();
+    let (t_fwd, t_grad) = paired_median_times(
+        args.reps,
+        args.batches,
+        || {
+            flow.simulate_into(&sys, &input, &start, tf, &mut exec2)
+                .unwrap();
+        },
+        || {
+            prob.cost_gradient(&theta, &mut grad).unwrap();
+        },
+    );
     println!();
     println!("| measurement | time | target |");
     println!("|---|---|---|");
     println!(
-        "| forward simulation (hybrid-sim ExactFlow::simulate_into) | {:.2} us | |",
+        "| forward simulation (ExactFlow::simulate_into) | {:.2} us | |",
         t_fwd * 1e6
     );
     println!(
-        "| forward + copy to Trajectory (SimExact::simulate) | {:.2} us | |",
-        t_cost * 1e6
-    );
-    println!(
-        "| costate pass only (pwa_gradient) | {:.2} us | |",
+        "| costate pass only (Adjoint::gradient on the execution) | {:.2} us | |",
         t_back * 1e6
     );
     println!(
-        "| one gradient (ExtremizeFinal::cost_gradient = forward + costate) | {:.2} us | <= 60 us |",
+        "| one gradient (ExtremizeFinal::cost_gradient = forward + costate) | {:.2} us | <= 30 us |",
         t_grad * 1e6
     );
     println!(
-        "| ratio gradient / forward simulation | {:.2} | <= 3 |",
+        "| ratio gradient / forward simulation | {:.2} | <= 2 |",
         t_grad / t_fwd
     );
 
@@ -166,11 +188,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 
     // --- 3. dropping the jump correction ---
-    model.simulate(t0, &x0, GROUND, tf, &input, &[], &mut tr)?;
-    pwa_gradient(model.system(), &tr, &input, &dphi, &[], &mut ws, &mut g)?;
-    let right = g.d_theta.clone();
-    let mut wrong_tr = tr.clone();
-    for e in &mut wrong_tr.transitions {
+    flow.simulate_into(&sys, &input, &start, tf, &mut exec)?;
+    adjoint.gradient(&sys, &exec, &input, &dphi, &[], &mut g)?;
+    let right = g.d_input.clone();
+    let mut wrong = exec.clone();
+    for e in &mut wrong.events {
         // F+ := DR F- zeroes the saltation correction: lambda- = lambda+ DR.
         let n = e.f_minus.len();
         for i in 0..e.f_plus.len() {
@@ -179,22 +201,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .sum();
         }
     }
-    pwa_gradient(
-        model.system(),
-        &wrong_tr,
-        &input,
-        &dphi,
-        &[],
-        &mut ws,
-        &mut g,
-    )?;
+    adjoint.gradient(&sys, &wrong, &input, &dphi, &[], &mut g)?;
     let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
-    let diff: Vec<f64> = right.iter().zip(&g.d_theta).map(|(a, b)| a - b).collect();
+    let diff: Vec<f64> = right.iter().zip(&g.d_input).map(|(a, b)| a - b).collect();
     println!();
     println!(
         "without the saltation correction (lambda- = lambda+ DR): relative gradient error {:.1}% over {} transitions",
         100.0 * norm(&diff) / norm(&right),
-        tr.transitions.len()
+        exec.events.len()
     );
     Ok(())
 }

@@ -15,8 +15,7 @@
 //! the improvement on the identified model is >= 0 in every segment.
 
 use hybrid_adjoint::{
-    BoundMap, BoxBounds, ExtremizeFinal, FinalCost, ForwardModel, OptimSettings, SimExact, Solver,
-    Trajectory, Window,
+    BoundMap, BoxBounds, ExtremizeFinal, FinalCost, OptimSettings, Solver, Window,
 };
 use hybrid_sim::{ExactFlow, Integrator, PiecewiseConstant, PwaHybrid, SimSettings, Start};
 use ndarray::{Array1, Array2, ArrayView1};
@@ -277,7 +276,7 @@ fn held(u: &[f64], dt: f64, ctx: &str) -> Result<PiecewiseConstant> {
 /// Outputs of the identified model at the sample times `j dt`, j = 0..=n, under held inputs.
 fn identified_outputs(
     plant: &IdentifiedPlant,
-    fwd: &SimExact,
+    sim: &mut ExactFlow,
     m0: usize,
     x0: &[f64],
     u: &[f64],
@@ -286,18 +285,24 @@ fn identified_outputs(
 ) -> Result<Vec<[f64; 2]>> {
     let n = u.len();
     let input = held(u, dt, ctx)?;
-    let times: Vec<f64> = (0..=n).map(|j| j as f64 * dt).collect();
-    let mut traj = Trajectory::default();
-    fwd.simulate(0.0, x0, m0, n as f64 * dt, &input, &times, &mut traj)
-        .map_err(adj_ctx(ctx.into()))?;
-    Ok(traj
-        .samples
-        .iter()
-        .map(|(_, m, x)| {
-            let y = plant.output(*m, x);
-            [y[0], y[1]]
+    let exec = sim
+        .simulate(
+            &plant.hybrid,
+            &input,
+            &Start::new(m0, 0.0, x0),
+            n as f64 * dt,
+        )
+        .map_err(sim_ctx(ctx.into()))?;
+    (0..=n)
+        .map(|j| {
+            let t = j as f64 * dt;
+            let (m, x) = exec
+                .state_at(t)
+                .ok_or_else(|| HopperError::NoData(format!("{ctx}: no state at t = {t}")))?;
+            let y = plant.output(m, &x);
+            Ok([y[0], y[1]])
         })
-        .collect())
+        .collect()
 }
 
 /// Runs Section 4.2: for every segment at maximum compression, prediction over
@@ -333,14 +338,14 @@ pub fn run_control(
                 let x0 = tt.states[st.sample];
                 let mut tsim =
                     ExactFlow::new(SimSettings::default()).map_err(sim_ctx(ctx.clone()))?;
-                let fwd = SimExact::new(plant.hybrid.clone(), SimSettings::default())
-                    .map_err(adj_ctx(ctx.clone()))?;
+                let mut isim =
+                    ExactFlow::new(SimSettings::default()).map_err(sim_ctx(ctx.clone()))?;
                 let (m0, z0) = plant.state_from_output(&x0);
                 // Prediction under the nominal input.
                 let np = cfg.prediction_samples;
                 let u_pred = tt.input.zoh_values(st.sample, dt, np);
                 let yt = true_heights(&mut tsim, &truth_sys, &x0, &u_pred, dt, np, &ctx)?;
-                let yi = identified_outputs(&plant, &fwd, m0, &z0, &u_pred, dt, &ctx)?;
+                let yi = identified_outputs(&plant, &mut isim, m0, &z0, &u_pred, dt, &ctx)?;
                 let height_error_mm = yi.iter().zip(&yt).map(|(a, b)| a[0] - b[0]).collect();
                 let velocity_error_mm_s = yi.iter().zip(&yt).map(|(a, b)| a[1] - b[1]).collect();
                 // Control.
@@ -362,14 +367,12 @@ pub fn run_control(
                     -v
                 });
                 let window = Window {
-                    t0: 0.0,
-                    tf: nc as f64 * dt,
-                    mode0: m0,
-                    x0: z0.clone(),
+                    start: Start::new(m0, 0.0, &z0),
+                    t_end: nc as f64 * dt,
                     input: held(&u_nom, dt, &ctx)?,
                 };
-                let problem =
-                    ExtremizeFinal::new(fwd, window, phi).map_err(adj_ctx(ctx.clone()))?;
+                let problem = ExtremizeFinal::new(plant.hybrid.clone(), isim, window, phi)
+                    .map_err(adj_ctx(ctx.clone()))?;
                 let bounds = BoxBounds::new(lo.clone(), hi.clone(), BoundMap::default())
                     .map_err(adj_ctx(ctx.clone()))?;
                 let settings = OptimSettings {

@@ -29,7 +29,10 @@ pub enum AdjointError {
     },
     /// The forward simulation failed.
     #[error("simulation failed: {0}")]
-    Simulation(String),
+    Simulation(#[from] hybrid_sim::SimError),
+    /// A matrix function of the costate failed (non-finite or overflowing data).
+    #[error(transparent)]
+    Dense(#[from] pwa_core::dense::DenseError),
     /// A non-finite cost or gradient was produced.
     #[error("non-finite {what} at parameter vector {theta:?}")]
     NonFinite {

@@ -4,8 +4,8 @@
 
 use std::sync::{Arc, Mutex};
 
+use crate::bounds::BoxBounds;
 use crate::error::AdjointError;
-use crate::input::BoxBounds;
 
 /// A cost J(theta) with its gradient (e.g. through the costate).
 pub trait Objective: Send + Sync {

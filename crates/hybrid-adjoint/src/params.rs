@@ -1,16 +1,14 @@
 //! Gradients with respect to parameters of the system itself (Section 3.3): the parameters
 //! `theta` are appended to the state with zero dynamics, `F_Theta(x, theta) = (F(x; theta), 0)`,
 //! `R_Theta(x, theta) = (R(x; theta), theta)`, guards `g(x; theta)`. The augmented system is an
-//! ordinary hybrid-sim [`HybridSystem`], so hybrid-sim records the augmented `F-, F+, Dg, DR` at
-//! each event and [`crate::general_gradient`] propagates the costate of the `theta` block, jump
-//! terms included; `dJ/dtheta` is that costate at `t0`.
+//! ordinary hybrid-sim [`HybridSystem`] that declares its parameters
+//! ([`HybridSystem::n_system_params`]), so hybrid-sim records the augmented `F-, F+, Dg, DR` at
+//! each event and [`crate::Adjoint::gradient`] propagates the costate of the `theta` block, jump
+//! terms included; `dJ/dtheta` is that costate at `t0` ([`crate::Gradient::d_system`]).
 
 use hybrid_sim::{AffineMode, HybridSystem, PwaHybrid};
 
-use crate::costate::CostGradient;
 use crate::error::AdjointError;
-use crate::general::{GeneralSettings, general_gradient};
-use crate::signal::InputSignal;
 
 /// A hybrid system whose vector fields, guards and resets depend on a parameter vector
 /// `theta` (length [`ParametricModel::n_params`]), with Jacobians in `x` and `theta`.
@@ -61,7 +59,26 @@ pub trait ParametricModel: Send + Sync {
 }
 
 /// The augmented hybrid system with state `(x, theta)` and `theta' = 0`, reset `theta+ = theta`.
-/// Simulate it with hybrid-sim's `Rk45` from `(x0, theta)` (see [`ParamAugmented::initial_state`]).
+/// Simulate it with hybrid-sim's `Rk45` from `(x0, theta)` (see [`ParamAugmented::initial_state`]);
+/// [`crate::Adjoint::gradient`] then gives `d_x0`, `d_input` and `d_system` at once.
+///
+/// ```
+/// use hybrid_adjoint::{Adjoint, AffineEntry, AffineParams, Gradient, ParamAugmented};
+/// use hybrid_sim::{AffineMode, ConstantInput, Integrator, PwaHybrid, Rk45, SimSettings, Start};
+/// // x' = a x with theta = a: x(T) = x0 e^{aT}, so dx(T)/da = T x(T) and dx(T)/dx0 = e^{aT}.
+/// let mut sys = PwaHybrid::new(0);
+/// sys.add_mode(AffineMode::from_rows(1, 0, vec![-0.5], vec![], vec![0.0]).unwrap()).unwrap();
+/// let model = AffineParams::new(sys, vec![AffineEntry::A { mode: 0, row: 0, col: 0 }]).unwrap();
+/// let aug = ParamAugmented::new(model);
+/// let none = ConstantInput::new(vec![]);
+/// let x0 = aug.initial_state(&[2.0], &[-0.5]).unwrap();
+/// let exec = Rk45::new(SimSettings::with_tolerances(1e-12, 1e-14)).unwrap()
+///     .simulate(&aug, &none, &Start::new(0, 0.0, &x0), 1.0).unwrap();
+/// let mut g = Gradient::default();
+/// Adjoint::default().gradient(&aug, &exec, &none, &[1.0], &[], &mut g).unwrap();
+/// let xt = 2.0 * (-0.5f64).exp();
+/// assert!((g.d_system[0] - xt).abs() < 1e-6 && (g.d_x0[0] - xt / 2.0).abs() < 1e-8);
+/// ```
 #[derive(Debug, Clone)]
 pub struct ParamAugmented<M> {
     model: M,
@@ -155,6 +172,9 @@ impl<M: ParametricModel> HybridSystem for ParamAugmented<M> {
     }
     fn mode_name(&self, mode: usize) -> String {
         self.model.mode_name(mode)
+    }
+    fn n_system_params(&self) -> usize {
+        self.model.n_params()
     }
 }
 
@@ -378,10 +398,6 @@ impl AffineParams {
                 ),
             });
         }
-        let sim = |e: hybrid_sim::SimError| AdjointError::InvalidInput {
-            what: "theta",
-            detail: e.to_string(),
-        };
         let p = self.base.p();
         let mut sys = PwaHybrid::new(p);
         for (mi, m) in self.base.modes().iter().enumerate() {
@@ -397,8 +413,7 @@ impl AffineParams {
                 }
             }
             let name = self.base.mode_name(mi);
-            sys.add_named_mode(&name, AffineMode::from_rows(n, p, a, b, c).map_err(sim)?)
-                .map_err(sim)?;
+            sys.add_named_mode(&name, AffineMode::from_rows(n, p, a, b, c)?)?;
         }
         for mi in 0..self.base.modes().len() {
             let n = self.base.modes()[mi].n();
@@ -424,7 +439,7 @@ impl AffineParams {
                         _ => {}
                     }
                 }
-                sys.add_guard(mi, g).map_err(sim)?;
+                sys.add_guard(mi, g)?;
             }
         }
         Ok(sys)
@@ -592,83 +607,4 @@ impl ParametricModel for AffineParams {
     fn mode_name(&self, mode: usize) -> String {
         self.base.mode_name(mode)
     }
-}
-
-/// Gradient of a final cost with respect to the initial state, the system parameters and the
-/// input parameters.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct ParamGradient {
-    /// `dJ/dx0` (length of the initial mode's state, without the parameters).
-    pub d_x0: Vec<f64>,
-    /// `dJ/dtheta_system`.
-    pub d_system: Vec<f64>,
-    /// `dJ/dtheta_input`.
-    pub d_input: Vec<f64>,
-    /// Number of transitions.
-    pub transitions: usize,
-    /// Near-misses of guards (see [`CostGradient::grazes`]).
-    pub grazes: usize,
-}
-
-/// `dphi(x(t_f))/d(x0, theta_system, theta_input)` along an execution of the augmented system
-/// (hybrid-sim `Rk45` with dense output, started from [`ParamAugmented::initial_state`]).
-/// `dphi` is over the final mode's state `x` (length `n`; the cost's direct dependence on
-/// `theta`, if any, is the caller's to add) or over `(x, theta)` (length `n + q`).
-///
-/// ```
-/// use hybrid_adjoint::{AffineEntry, AffineParams, GeneralSettings, ParamAugmented, ParamGradient,
-///     system_param_gradient};
-/// use hybrid_sim::{AffineMode, ConstantInput, Integrator, PwaHybrid, Rk45, SimSettings, Start};
-/// // x' = a x with theta = a: x(T) = x0 e^{aT}, so dx(T)/da = T x(T).
-/// let mut sys = PwaHybrid::new(0);
-/// sys.add_mode(AffineMode::from_rows(1, 0, vec![-0.5], vec![], vec![0.0]).unwrap()).unwrap();
-/// let model = AffineParams::new(sys, vec![AffineEntry::A { mode: 0, row: 0, col: 0 }]).unwrap();
-/// let aug = ParamAugmented::new(model);
-/// let none = ConstantInput::new(vec![]);
-/// let x0 = aug.initial_state(&[2.0], &[-0.5]).unwrap();
-/// let exec = Rk45::new(SimSettings::with_tolerances(1e-12, 1e-14)).unwrap()
-///     .simulate(&aug, &none, &Start::new(0, 0.0, &x0), 1.0).unwrap();
-/// let mut g = ParamGradient::default();
-/// system_param_gradient(&aug, &exec, &none, &[1.0], &GeneralSettings::default(), &mut g).unwrap();
-/// let xt = 2.0 * (-0.5f64).exp();
-/// assert!((g.d_system[0] - xt).abs() < 1e-6 && (g.d_x0[0] - xt / 2.0).abs() < 1e-8);
-/// ```
-pub fn system_param_gradient<M: ParametricModel>(
-    sys: &ParamAugmented<M>,
-    exec: &hybrid_sim::Execution,
-    input: &dyn InputSignal,
-    dphi: &[f64],
-    settings: &GeneralSettings,
-    out: &mut ParamGradient,
-) -> Result<(), AdjointError> {
-    let (Some(first), Some(last)) = (exec.segments.first(), exec.segments.last()) else {
-        return Err(AdjointError::Simulation("empty execution".into()));
-    };
-    let q = sys.model.n_params();
-    let nf = sys.model.state_dim(last.mode);
-    if last.dim() != nf + q {
-        return Err(AdjointError::InvalidInput {
-            what: "execution",
-            detail: format!(
-                "final state has {} entries, the augmented system {}",
-                last.dim(),
-                nf + q
-            ),
-        });
-    }
-    let mut d = dphi.to_vec();
-    if d.len() == nf {
-        d.resize(nf + q, 0.0);
-    }
-    let mut g = CostGradient::default();
-    general_gradient(sys, exec, input, &d, settings, &mut g)?;
-    let n0 = sys.model.state_dim(first.mode);
-    out.d_x0.clear();
-    out.d_x0.extend_from_slice(&g.d_x0[..n0]);
-    out.d_system.clear();
-    out.d_system.extend_from_slice(&g.d_x0[n0..]);
-    out.d_input = g.d_theta;
-    out.transitions = g.transitions;
-    out.grazes = g.grazes;
-    Ok(())
 }

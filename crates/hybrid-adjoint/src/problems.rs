@@ -1,51 +1,53 @@
 //! Ready problems: extremize a final cost at a given time, and track a reference trajectory.
-//! Both implement [`Objective`] and argmin's `CostFunction` + `Gradient` (in theta).
+//! Both are generic over the hybrid system and the integrator (any [`HybridSystem`] with
+//! [`hybrid_sim::Rk45`], a [`hybrid_sim::PwaHybrid`] with [`hybrid_sim::ExactFlow`], ...) and
+//! implement [`Objective`] and argmin's `CostFunction` + `Gradient` (in the input parameters).
 
 use std::sync::{Mutex, MutexGuard};
 
-use crate::costate::{CostGradient, CostateWorkspace, PointCost, pwa_gradient};
-use crate::error::AdjointError;
-use crate::input::BoxBounds;
-use crate::optim::{Objective, OptimResult, OptimSettings, minimize};
-use crate::signal::InputSignal;
-use crate::sim::ForwardModel;
-use crate::system::{AffineModes, Trajectory};
+use hybrid_sim::{Execution, HybridSystem, InputSignal, Integrator, Start};
 
-/// A final cost `phi(mode, x(t_f))`, returning its value and writing `dphi/dx` into the slice.
+use crate::bounds::BoxBounds;
+use crate::costate::{Adjoint, AdjointSettings, Gradient, PointCost};
+use crate::error::AdjointError;
+use crate::optim::{Objective, OptimResult, OptimSettings, minimize};
+
+/// A final cost `phi(mode, x(t_f))`, returning its value and writing `dphi/dx` into the slice
+/// (of the final mode's state length).
 pub type FinalCost = Box<dyn Fn(usize, &[f64], &mut [f64]) -> f64 + Send + Sync>;
 
 /// Where a problem starts and ends, and its input.
 #[derive(Debug, Clone)]
 pub struct Window<I> {
-    /// Initial time.
-    pub t0: f64,
+    /// Initial mode, time and state.
+    pub start: Start,
     /// Final time.
-    pub tf: f64,
-    /// Initial mode.
-    pub mode0: usize,
-    /// Initial state.
-    pub x0: Vec<f64>,
+    pub t_end: f64,
     /// The input parameterization; its current parameters are the default start.
     pub input: I,
 }
 
-struct Scratch<I> {
+/// What every cost-and-gradient evaluation reuses: the integrator and its execution buffer,
+/// the adjoint's buffers, and the input at the evaluated parameters.
+struct Scratch<G, I> {
+    integrator: G,
+    adjoint: Adjoint,
+    exec: Execution,
     input: I,
-    traj: Trajectory,
-    ws: CostateWorkspace,
-    grad: CostGradient,
+    grad: Gradient,
     points: Vec<PointCost>,
     dphi: Vec<f64>,
     u: Vec<f64>,
 }
 
-impl<I: InputSignal + Clone> Scratch<I> {
-    fn new(input: &I) -> Mutex<Self> {
+impl<G, I: InputSignal + Clone> Scratch<G, I> {
+    fn new(integrator: G, input: &I) -> Mutex<Self> {
         Mutex::new(Self {
+            integrator,
+            adjoint: Adjoint::default(),
+            exec: Execution::new(),
             input: input.clone(),
-            traj: Trajectory::default(),
-            ws: CostateWorkspace::default(),
-            grad: CostGradient::default(),
+            grad: Gradient::default(),
             points: Vec::new(),
             dphi: Vec::new(),
             u: vec![0.0; input.dim()],
@@ -69,60 +71,64 @@ impl<I: InputSignal + Clone> Scratch<I> {
         Ok(s)
     }
 
-    /// Adjoint gradient of the last simulation `traj` for the final-cost gradient `dphi` and
-    /// the running costs `points` (left empty by final-cost problems), copied into `grad`.
-    fn adjoint_gradient<S: AffineModes>(
-        &mut self,
-        sys: &S,
-        grad: &mut [f64],
-    ) -> Result<(), AdjointError> {
-        pwa_gradient(
+    /// Simulates the window with the current input into `exec`.
+    fn simulate<S>(&mut self, sys: &S, w: &Window<I>) -> Result<(), AdjointError>
+    where
+        S: HybridSystem,
+        G: Integrator<S>,
+    {
+        self.integrator
+            .simulate_into(sys, &self.input, &w.start, w.t_end, &mut self.exec)?;
+        Ok(())
+    }
+
+    /// The adjoint gradient of the last simulation for `dphi` and `points` into `grad`.
+    fn adjoint_gradient<S: HybridSystem>(&mut self, sys: &S) -> Result<(), AdjointError> {
+        self.adjoint.gradient(
             sys,
-            &self.traj,
+            &self.exec,
             &self.input,
             &self.dphi,
             &self.points,
-            &mut self.ws,
             &mut self.grad,
-        )?;
-        grad.copy_from_slice(&self.grad.d_theta);
-        Ok(())
+        )
     }
 }
 
-/// Result of a control problem: the optimizer's result plus the executions (as trajectories
-/// with states on a uniform 201-point grid) and costs before and after.
+/// Result of a control problem: the optimizer's result plus the executions and costs before
+/// and after.
 #[derive(Debug, Clone)]
 pub struct ControlResult {
     /// Optimizer result (optimum, cost history, gradient norms, iterations, evaluations).
     pub optim: OptimResult,
-    /// Trajectory for the start parameters.
-    pub before: Trajectory,
-    /// Trajectory for the optimal parameters.
-    pub after: Trajectory,
+    /// Execution for the start parameters.
+    pub before: Execution,
+    /// Execution for the optimal parameters.
+    pub after: Execution,
     /// Cost for the start parameters.
     pub cost_before: f64,
     /// Cost for the optimal parameters.
     pub cost_after: f64,
 }
 
-fn check_window<I: InputSignal, S: AffineModes>(
+fn check_window<S: HybridSystem, I: InputSignal>(
     sys: &S,
     w: &Window<I>,
 ) -> Result<(), AdjointError> {
-    if !(w.t0.is_finite() && w.tf.is_finite() && w.tf > w.t0) {
+    let (t0, tf) = (w.start.t, w.t_end);
+    if !(t0.is_finite() && tf.is_finite() && tf > t0) {
         return Err(AdjointError::InvalidInput {
             what: "window",
-            detail: format!("need finite t0 < tf, got [{}, {}]", w.t0, w.tf),
+            detail: format!("need finite t0 < t_end, got [{t0}, {tf}]"),
         });
     }
-    if w.mode0 >= sys.n_modes() || w.x0.len() != sys.state_dim(w.mode0) {
+    if w.start.mode >= sys.n_modes() || w.start.x.len() != sys.state_dim(w.start.mode) {
         return Err(AdjointError::InvalidInput {
             what: "window",
             detail: format!(
                 "initial mode {} / state of length {} do not match the system",
-                w.mode0,
-                w.x0.len()
+                w.start.mode,
+                w.start.x.len()
             ),
         });
     }
@@ -139,76 +145,32 @@ fn check_window<I: InputSignal, S: AffineModes>(
     Ok(())
 }
 
-fn grid(t0: f64, tf: f64) -> Vec<f64> {
-    (0..=200)
-        .map(|k| t0 + (tf - t0) * k as f64 / 200.0)
-        .collect()
-}
-
-/// Simulates `model` over `w` with parameters theta, recording states on a 201-point grid.
-fn grid_trajectory<M: ForwardModel, I: InputSignal + Clone>(
-    model: &M,
-    w: &Window<I>,
-    theta: &[f64],
-) -> Result<Trajectory, AdjointError> {
-    let mut input = w.input.clone();
-    input.set_params(theta);
-    let mut tr = Trajectory::default();
-    model.simulate(
-        w.t0,
-        &w.x0,
-        w.mode0,
-        w.tf,
-        &input,
-        &grid(w.t0, w.tf),
-        &mut tr,
-    )?;
-    Ok(tr)
-}
-
-/// Minimizes `obj` from `theta0` (default: the window input's parameters) and records the
-/// executions and costs before and after.
-fn solve_problem<M: ForwardModel, I: InputSignal + Clone, O: Objective>(
-    model: &M,
-    w: &Window<I>,
-    obj: &O,
-    theta0: Option<&[f64]>,
-    bounds: Option<&BoxBounds>,
-    settings: &OptimSettings,
-) -> Result<ControlResult, AdjointError> {
-    let start = theta0
-        .map(|t| t.to_vec())
-        .unwrap_or_else(|| w.input.params().to_vec());
-    let before = grid_trajectory(model, w, &start)?;
-    let cost_before = obj.cost(&start)?;
-    let optim = minimize(obj, &start, bounds, settings)?;
-    let after = grid_trajectory(model, w, &optim.theta)?;
-    let cost_after = optim.cost;
-    Ok(ControlResult {
-        optim,
-        before,
-        after,
-        cost_before,
-        cost_after,
-    })
-}
-
 /// Minimize `phi(x(t_f))` over the input parameters (Section 3.2-3.3). To maximize a
 /// quantity, minimize its negative (see [`ExtremizeFinal::maximize_component`]).
-pub struct ExtremizeFinal<M: ForwardModel, I: InputSignal + Clone> {
-    model: M,
+pub struct ExtremizeFinal<S, G, I> {
+    sys: S,
     window: Window<I>,
     phi: FinalCost,
-    scratch: Mutex<Scratch<I>>,
+    scratch: Mutex<Scratch<G, I>>,
 }
 
-impl<M: ForwardModel, I: InputSignal + Clone> ExtremizeFinal<M, I> {
-    /// Problem with a final cost `phi`.
-    pub fn new(model: M, window: Window<I>, phi: FinalCost) -> Result<Self, AdjointError> {
-        check_window(model.system(), &window)?;
-        let scratch = Scratch::new(&window.input);
+impl<S, G, I> ExtremizeFinal<S, G, I>
+where
+    S: HybridSystem,
+    G: Integrator<S> + Send,
+    I: InputSignal + Clone,
+{
+    /// Problem with a final cost `phi`, simulated by `integrator`.
+    pub fn new(
+        sys: S,
+        integrator: G,
+        window: Window<I>,
+        phi: FinalCost,
+    ) -> Result<Self, AdjointError> {
+        check_window(&sys, &window)?;
+        let scratch = Scratch::new(integrator, &window.input);
         Ok(Self {
-            model,
+            sys,
             window,
             phi,
             scratch,
@@ -217,11 +179,11 @@ impl<M: ForwardModel, I: InputSignal + Clone> ExtremizeFinal<M, I> {
 
     /// Maximize component `index` of the final state (e.g. height), whatever the final mode.
     pub fn maximize_component(
-        model: M,
+        sys: S,
+        integrator: G,
         window: Window<I>,
         index: usize,
     ) -> Result<Self, AdjointError> {
-        let sys = model.system();
         if (0..sys.n_modes()).any(|m| index >= sys.state_dim(m)) {
             return Err(AdjointError::InvalidInput {
                 what: "index",
@@ -229,33 +191,21 @@ impl<M: ForwardModel, I: InputSignal + Clone> ExtremizeFinal<M, I> {
             });
         }
         let phi: FinalCost = Box::new(move |_m, x, g| {
-            g.iter_mut().for_each(|v| *v = 0.0);
+            g.fill(0.0);
             g[index] = -1.0;
             -x[index]
         });
-        Self::new(model, window, phi)
+        Self::new(sys, integrator, window, phi)
     }
 
-    /// The forward model.
-    pub fn model(&self) -> &M {
-        &self.model
-    }
-}
-
-impl<M: ForwardModel, I: InputSignal + Clone> Objective for ExtremizeFinal<M, I> {
-    fn n_params(&self) -> usize {
-        self.window.input.n_params()
-    }
-    fn cost_gradient(&self, theta: &[f64], grad: &mut [f64]) -> Result<f64, AdjointError> {
-        let mut s = Scratch::lock_with(&self.scratch, theta, self.n_params())?;
-        let s = &mut *s;
-        let w = &self.window;
-        self.model
-            .simulate(w.t0, &w.x0, w.mode0, w.tf, &s.input, &[], &mut s.traj)?;
+    fn evaluate(&self, s: &mut Scratch<G, I>) -> Result<f64, AdjointError> {
+        s.simulate(&self.sys, &self.window)?;
+        let (mode, x) = s.exec.final_state().expect("a simulated execution");
         s.dphi.clear();
-        s.dphi.resize(s.traj.x_final.len(), 0.0);
-        let j = (self.phi)(s.traj.mode_final, &s.traj.x_final, &mut s.dphi);
-        s.adjoint_gradient(self.model.system(), grad)?;
+        s.dphi.resize(x.len(), 0.0);
+        let j = (self.phi)(mode, x, &mut s.dphi);
+        s.points.clear();
+        s.adjoint_gradient(&self.sys)?;
         Ok(j)
     }
 }
@@ -264,30 +214,36 @@ impl<M: ForwardModel, I: InputSignal + Clone> Objective for ExtremizeFinal<M, I>
 /// trapezoid weights `w_k` over the sample times (a quadrature of the integral of the squared
 /// output error plus the input penalty; the gradient is exact for this sum), and output
 /// `y = C_m x + d_m` in mode m (identity by default).
-pub struct Track<M: ForwardModel, I: InputSignal + Clone> {
-    model: M,
+pub struct Track<S, G, I> {
+    sys: S,
     window: Window<I>,
     times: Vec<f64>,
     weights: Vec<f64>,
     reference: Vec<Vec<f64>>,
     outputs: Vec<(usize, Vec<f64>, Vec<f64>)>,
     rho: f64,
-    scratch: Mutex<Scratch<I>>,
+    scratch: Mutex<Scratch<G, I>>,
 }
 
-impl<M: ForwardModel, I: InputSignal + Clone> Track<M, I> {
-    /// `times` sorted within `[t0, tf]` (at least 2), `reference[k]` the output at `times[k]`,
-    /// `rho >= 0` the input penalty. The output is the full state (all modes must share the
-    /// dimension) unless set by [`Track::with_outputs`].
+impl<S, G, I> Track<S, G, I>
+where
+    S: HybridSystem,
+    G: Integrator<S> + Send,
+    I: InputSignal + Clone,
+{
+    /// `times` sorted within `[t0, t_end]` (at least 2), `reference[k]` the output at
+    /// `times[k]`, `rho >= 0` the input penalty. The output is the full state (all modes must
+    /// share the dimension) unless set by [`Track::with_outputs`]. The integrator must keep
+    /// dense output (the states at the sample times come from it).
     pub fn new(
-        model: M,
+        sys: S,
+        integrator: G,
         window: Window<I>,
         times: Vec<f64>,
         reference: Vec<Vec<f64>>,
         rho: f64,
     ) -> Result<Self, AdjointError> {
-        let sys = model.system();
-        check_window(sys, &window)?;
+        check_window(&sys, &window)?;
         if times.len() < 2 || times.len() != reference.len() {
             return Err(AdjointError::InvalidInput {
                 what: "reference",
@@ -299,10 +255,10 @@ impl<M: ForwardModel, I: InputSignal + Clone> Track<M, I> {
             });
         }
         for (k, &t) in times.iter().enumerate() {
-            if !(t >= window.t0 && t <= window.tf) || (k > 0 && t <= times[k - 1]) {
+            if !(t >= window.start.t && t <= window.t_end) || (k > 0 && t <= times[k - 1]) {
                 return Err(AdjointError::InvalidInput {
                     what: "reference times",
-                    detail: format!("time {k} = {t} not increasing within [t0, tf]"),
+                    detail: format!("time {k} = {t} not increasing within [t0, t_end]"),
                 });
             }
         }
@@ -349,9 +305,9 @@ impl<M: ForwardModel, I: InputSignal + Clone> Track<M, I> {
                 0.5 * (left + right)
             })
             .collect();
-        let scratch = Scratch::new(&window.input);
+        let scratch = Scratch::new(integrator, &window.input);
         Ok(Self {
-            model,
+            sys,
             window,
             times,
             weights,
@@ -367,7 +323,7 @@ impl<M: ForwardModel, I: InputSignal + Clone> Track<M, I> {
         mut self,
         outputs: Vec<(Vec<f64>, Vec<f64>)>,
     ) -> Result<Self, AdjointError> {
-        let sys = self.model.system();
+        let sys = &self.sys;
         if outputs.len() != sys.n_modes() {
             return Err(AdjointError::InvalidInput {
                 what: "outputs",
@@ -389,33 +345,24 @@ impl<M: ForwardModel, I: InputSignal + Clone> Track<M, I> {
         self.outputs = out;
         Ok(self)
     }
-}
 
-impl<M: ForwardModel, I: InputSignal + Clone> Objective for Track<M, I> {
-    fn n_params(&self) -> usize {
-        self.window.input.n_params()
-    }
-    fn cost_gradient(&self, theta: &[f64], grad: &mut [f64]) -> Result<f64, AdjointError> {
-        let mut s = Scratch::lock_with(&self.scratch, theta, self.n_params())?;
-        let s = &mut *s;
-        let w = &self.window;
-        self.model.simulate(
-            w.t0,
-            &w.x0,
-            w.mode0,
-            w.tf,
-            &s.input,
-            &self.times,
-            &mut s.traj,
-        )?;
+    fn evaluate(&self, s: &mut Scratch<G, I>) -> Result<f64, AdjointError> {
+        s.simulate(&self.sys, &self.window)?;
         let p = s.u.len();
         s.points.resize_with(self.times.len(), PointCost::default);
         let mut j = 0.0;
-        for (k, (t, m, x)) in s.traj.samples.iter().enumerate() {
-            let (n, c, d) = &self.outputs[*m];
+        for (k, &t) in self.times.iter().enumerate() {
+            let (m, x) = s
+                .exec
+                .state_at(t)
+                .ok_or_else(|| AdjointError::InvalidInput {
+                    what: "execution",
+                    detail: format!("no state at sample time {t}: keep dense output"),
+                })?;
+            let (n, c, d) = &self.outputs[m];
             let q = d.len();
             let pc = &mut s.points[k];
-            pc.t = *t;
+            pc.t = t;
             pc.dl_dx.clear();
             pc.dl_dx.resize(*n, 0.0);
             for i in 0..q {
@@ -428,7 +375,7 @@ impl<M: ForwardModel, I: InputSignal + Clone> Objective for Track<M, I> {
             }
             pc.dl_du.clear();
             if self.rho > 0.0 {
-                s.input.eval(*t, &mut s.u);
+                s.input.eval(t, &mut s.u);
                 pc.dl_du.resize(p, 0.0);
                 for r in 0..p {
                     j += self.weights[k] * self.rho * s.u[r] * s.u[r];
@@ -436,42 +383,118 @@ impl<M: ForwardModel, I: InputSignal + Clone> Objective for Track<M, I> {
                 }
             }
         }
-        let nf = s.traj.x_final.len();
+        let nf = s.exec.final_state().expect("a simulated execution").1.len();
         s.dphi.clear();
         s.dphi.resize(nf, 0.0);
-        s.adjoint_gradient(self.model.system(), grad)?;
+        s.adjoint_gradient(&self.sys)?;
         Ok(j)
     }
 }
 
-/// The methods shared by the problems: `trajectory`, `solve`, and argmin's `CostFunction` +
-/// `Gradient` through [`Objective`].
+/// The methods shared by the problems: `execution`, `gradient`, `solve`, argmin's
+/// `CostFunction` + `Gradient` through [`Objective`].
 macro_rules! problem_impls {
     ($t:ident) => {
-        impl<M: ForwardModel, I: InputSignal + Clone> $t<M, I> {
-            /// Simulates with parameters theta, recording states on a 201-point grid.
-            pub fn trajectory(&self, theta: &[f64]) -> Result<Trajectory, AdjointError> {
-                grid_trajectory(&self.model, &self.window, theta)
+        impl<S, G, I> $t<S, G, I>
+        where
+            S: HybridSystem,
+            G: Integrator<S> + Send,
+            I: InputSignal + Clone,
+        {
+            /// The system.
+            pub fn system(&self) -> &S {
+                &self.sys
             }
 
-            /// Optimizes from `theta0` (default: the window input's parameters).
+            /// Use these settings for the Runge-Kutta costate of non-affine modes.
+            pub fn with_adjoint_settings(
+                self,
+                settings: AdjointSettings,
+            ) -> Result<Self, AdjointError> {
+                let adjoint = Adjoint::new(settings)?;
+                self.scratch
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .adjoint = adjoint;
+                Ok(self)
+            }
+
+            /// The execution for input parameters `theta`.
+            pub fn execution(&self, theta: &[f64]) -> Result<Execution, AdjointError> {
+                let mut s = Scratch::lock_with(&self.scratch, theta, self.n_params())?;
+                s.simulate(&self.sys, &self.window)?;
+                Ok(s.exec.clone())
+            }
+
+            /// The cost at `theta` and its whole gradient: in the input parameters, the
+            /// initial state and the system parameters (if the system has any).
+            pub fn full_gradient(&self, theta: &[f64]) -> Result<(f64, Gradient), AdjointError> {
+                let mut s = Scratch::lock_with(&self.scratch, theta, self.n_params())?;
+                let j = self.evaluate(&mut s)?;
+                Ok((j, s.grad.clone()))
+            }
+
+            /// Optimizes the input from `theta0` (default: the window input's parameters).
             pub fn solve(
                 &self,
                 theta0: Option<&[f64]>,
                 bounds: Option<&BoxBounds>,
                 settings: &OptimSettings,
             ) -> Result<ControlResult, AdjointError> {
-                solve_problem(&self.model, &self.window, self, theta0, bounds, settings)
+                let start = theta0
+                    .map(|t| t.to_vec())
+                    .unwrap_or_else(|| self.window.input.params().to_vec());
+                let before = self.execution(&start)?;
+                let cost_before = self.cost(&start)?;
+                let optim = minimize(self, &start, bounds, settings)?;
+                let after = self.execution(&optim.theta)?;
+                let cost_after = optim.cost;
+                Ok(ControlResult {
+                    optim,
+                    before,
+                    after,
+                    cost_before,
+                    cost_after,
+                })
             }
         }
-        impl<M: ForwardModel, I: InputSignal + Clone> argmin::core::CostFunction for $t<M, I> {
+
+        impl<S, G, I> Objective for $t<S, G, I>
+        where
+            S: HybridSystem,
+            G: Integrator<S> + Send,
+            I: InputSignal + Clone,
+        {
+            fn n_params(&self) -> usize {
+                self.window.input.n_params()
+            }
+            fn cost_gradient(&self, theta: &[f64], grad: &mut [f64]) -> Result<f64, AdjointError> {
+                let mut s = Scratch::lock_with(&self.scratch, theta, self.n_params())?;
+                let j = self.evaluate(&mut s)?;
+                grad.copy_from_slice(&s.grad.d_input);
+                Ok(j)
+            }
+        }
+
+        impl<S, G, I> argmin::core::CostFunction for $t<S, G, I>
+        where
+            S: HybridSystem,
+            G: Integrator<S> + Send,
+            I: InputSignal + Clone,
+        {
             type Param = Vec<f64>;
             type Output = f64;
             fn cost(&self, p: &Vec<f64>) -> Result<f64, argmin::core::Error> {
                 Ok(Objective::cost(self, p)?)
             }
         }
-        impl<M: ForwardModel, I: InputSignal + Clone> argmin::core::Gradient for $t<M, I> {
+
+        impl<S, G, I> argmin::core::Gradient for $t<S, G, I>
+        where
+            S: HybridSystem,
+            G: Integrator<S> + Send,
+            I: InputSignal + Clone,
+        {
             type Param = Vec<f64>;
             type Gradient = Vec<f64>;
             fn gradient(&self, p: &Vec<f64>) -> Result<Vec<f64>, argmin::core::Error> {

@@ -1,11 +1,14 @@
 //! Control problems with known answers, and the problems' gradients against finite differences.
 
 use hybrid_adjoint::{
-    BoundMap, BoxBounds, ExtremizeFinal, InputSignal, Objective, OptimSettings, OptimStatus,
-    PiecewiseConstant, SimExact, Solver, Track, Window,
+    BoundMap, BoxBounds, ExtremizeFinal, Objective, OptimSettings, OptimStatus, Solver, Track,
+    Window,
 };
-use hybrid_sim::examples::{AERIAL, GROUND, HopperParams, hopper};
-use hybrid_sim::{AffineMode, PwaHybrid, SimSettings};
+use hybrid_sim::examples::{AERIAL, HopperParams, hopper};
+use hybrid_sim::{
+    AffineMode, ExactFlow, InputSignal, Integrator, PiecewiseConstant, PwaHybrid, SimSettings,
+    Start,
+};
 
 fn hopper_params() -> HopperParams {
     let m = 1.0;
@@ -20,8 +23,12 @@ fn hopper_params() -> HopperParams {
     }
 }
 
-fn hopper_model() -> SimExact {
-    SimExact::new(hopper(&hopper_params()).unwrap(), SimSettings::default()).unwrap()
+fn hopper_model() -> PwaHybrid {
+    hopper(&hopper_params()).unwrap()
+}
+
+fn flow() -> ExactFlow {
+    ExactFlow::new(SimSettings::default()).unwrap()
 }
 
 fn fd_check<O: Objective>(obj: &O, theta: &[f64], h: f64, tol: f64) {
@@ -60,16 +67,13 @@ fn single_mode_max_height_is_bang_bang_at_the_bound() {
     .unwrap();
     let mut sys = PwaHybrid::new(1);
     sys.add_mode(mode).unwrap();
-    let model = SimExact::new(sys, SimSettings::default()).unwrap();
     let input = PiecewiseConstant::uniform(1, 0.0, 0.1, vec![0.0; 5]).unwrap();
     let window = Window {
-        t0: 0.0,
-        tf: 0.5,
-        mode0: 0,
-        x0: vec![0.0, 1.0],
+        start: Start::new(0, 0.0, &[0.0, 1.0]),
+        t_end: 0.5,
         input,
     };
-    let prob = ExtremizeFinal::maximize_component(model, window, 0).unwrap();
+    let prob = ExtremizeFinal::maximize_component(sys, flow(), window, 0).unwrap();
     for (solver, map) in [
         (Solver::Lbfgs, BoundMap::Sine),
         (Solver::Lbfgs, BoundMap::Tanh),
@@ -113,19 +117,13 @@ fn extremize_final_gradient_on_hopper_matches_fd() {
     )
     .unwrap();
     let window = Window {
-        t0: 0.0,
-        tf: 0.2,
-        mode0: AERIAL,
-        x0: vec![0.12, -0.5],
+        start: Start::new(AERIAL, 0.0, &[0.12, -0.5]),
+        t_end: 0.2,
         input: input.clone(),
     };
-    let prob = ExtremizeFinal::maximize_component(hopper_model(), window, 0).unwrap();
-    let tr = prob.trajectory(input.params()).unwrap();
-    assert!(
-        tr.transitions.len() >= 2,
-        "{} transitions",
-        tr.transitions.len()
-    );
+    let prob = ExtremizeFinal::maximize_component(hopper_model(), flow(), window, 0).unwrap();
+    let tr = prob.execution(input.params()).unwrap();
+    assert!(tr.events.len() >= 2, "{} transitions", tr.events.len());
     fd_check(&prob, input.params(), 1e-5, 1e-6);
 }
 
@@ -140,10 +138,8 @@ fn track_gradient_on_hopper_matches_fd() {
     )
     .unwrap();
     let window = Window {
-        t0: 0.0,
-        tf: 0.2,
-        mode0: AERIAL,
-        x0: vec![0.12, -0.5],
+        start: Start::new(AERIAL, 0.0, &[0.12, -0.5]),
+        t_end: 0.2,
         input: input.clone(),
     };
     let times: Vec<f64> = (0..=40).map(|k| k as f64 * 0.005).collect();
@@ -151,7 +147,7 @@ fn track_gradient_on_hopper_matches_fd() {
         .iter()
         .map(|t| vec![0.1 + 0.01 * (20.0 * t).sin(), 0.0])
         .collect();
-    let prob = Track::new(hopper_model(), window, times, reference, 1e-4).unwrap();
+    let prob = Track::new(hopper_model(), flow(), window, times, reference, 1e-4).unwrap();
     fd_check(&prob, input.params(), 1e-5, 1e-6);
 }
 
@@ -163,21 +159,25 @@ fn tracking_recovers_the_generating_input() {
     let dt = 0.025;
     let generating = PiecewiseConstant::uniform(1, 0.0, dt, truth.clone()).unwrap();
     let x0 = vec![0.12, -0.5];
-    let model = hopper_model();
-    let exec = model.execution(0.0, &x0, AERIAL, 0.2, &generating).unwrap();
+    let exec = flow()
+        .simulate(
+            &hopper_model(),
+            &generating,
+            &Start::new(AERIAL, 0.0, &x0),
+            0.2,
+        )
+        .unwrap();
     assert!(exec.events.len() >= 2);
     let times: Vec<f64> = (0..=40).map(|k| k as f64 * 0.005).collect();
     let reference: Vec<Vec<f64>> = times.iter().map(|&t| exec.state_at(t).unwrap().1).collect();
     let start = PiecewiseConstant::uniform(1, 0.0, dt, vec![0.0; truth.len()]).unwrap();
     let window = Window {
-        t0: 0.0,
-        tf: 0.2,
-        mode0: AERIAL,
-        x0,
+        start: Start::new(AERIAL, 0.0, &x0),
+        t_end: 0.2,
         input: start,
     };
     // weight the velocity less than the height (units differ by ~1/omega)
-    let prob = Track::new(hopper_model(), window, times, reference, 0.0).unwrap();
+    let prob = Track::new(hopper_model(), flow(), window, times, reference, 0.0).unwrap();
     for solver in [Solver::Lbfgs, Solver::LbfgsB] {
         let s = OptimSettings {
             solver,
@@ -201,7 +201,6 @@ fn tracking_recovers_the_generating_input() {
             OptimStatus::Converged | OptimStatus::Stopped(_)
         ));
     }
-    let _ = GROUND;
 }
 
 /// Track with a height-only output `y = (1, 0) x` in both modes: gradient = central FD, and
@@ -216,10 +215,8 @@ fn track_with_height_output_matches_fd() {
     )
     .unwrap();
     let window = Window {
-        t0: 0.0,
-        tf: 0.2,
-        mode0: AERIAL,
-        x0: vec![0.12, -0.5],
+        start: Start::new(AERIAL, 0.0, &[0.12, -0.5]),
+        t_end: 0.2,
         input: input.clone(),
     };
     let times: Vec<f64> = (0..=20).map(|k| k as f64 * 0.01).collect();
@@ -228,6 +225,7 @@ fn track_with_height_output_matches_fd() {
     assert!(
         Track::new(
             hopper_model(),
+            flow(),
             window.clone(),
             times.clone(),
             reference.clone(),
@@ -237,15 +235,13 @@ fn track_with_height_output_matches_fd() {
         "reference of length 1 needs outputs"
     );
     let full_ref: Vec<Vec<f64>> = reference.iter().map(|r| vec![r[0], 0.0]).collect();
-    let prob = Track::new(hopper_model(), window, times, full_ref, 0.0)
+    let prob = Track::new(hopper_model(), flow(), window, times, full_ref, 0.0)
         .unwrap()
         .with_outputs(outputs);
     assert!(prob.is_err(), "C must match the reference length");
     let window = Window {
-        t0: 0.0,
-        tf: 0.2,
-        mode0: AERIAL,
-        x0: vec![0.12, -0.5],
+        start: Start::new(AERIAL, 0.0, &[0.12, -0.5]),
+        t_end: 0.2,
         input: input.clone(),
     };
     let times: Vec<f64> = (0..=20).map(|k| k as f64 * 0.01).collect();
@@ -254,7 +250,7 @@ fn track_with_height_output_matches_fd() {
         (vec![1.0, 0.0, 0.0, 0.0], vec![0.0, 0.0]),
         (vec![1.0, 0.0, 0.0, 0.0], vec![0.0, 0.0]),
     ];
-    let prob = Track::new(hopper_model(), window, times, two, 0.0)
+    let prob = Track::new(hopper_model(), flow(), window, times, two, 0.0)
         .unwrap()
         .with_outputs(c2)
         .unwrap();

@@ -5,17 +5,16 @@
 mod common;
 
 use common::{dual_simulate, random_hopper};
-use hybrid_adjoint::{
-    CostGradient, CostateWorkspace, ExactPwa, ExactPwaSettings, ForwardModel, InputSignal,
-    PiecewiseConstant, SimExact, Trajectory, pwa_gradient,
+use hybrid_adjoint::{Adjoint, Gradient};
+use hybrid_sim::{
+    ExactFlow, Execution, Integrator, PiecewiseConstant, PiecewiseLinear, PwaHybrid, SimSettings,
+    Start,
 };
-use hybrid_sim::SimSettings;
 use num_dual::Dual64;
 use proptest::prelude::*;
 
 struct Case {
-    model: SimExact,
-    spec: hybrid_adjoint::PwaSpec,
+    sys: PwaHybrid,
     x0: Vec<f64>,
     knots: Vec<f64>,
     values: Vec<f64>,
@@ -23,38 +22,31 @@ struct Case {
     w: Vec<f64>,
 }
 
-fn final_cost(c: &Case, x0: &[f64], values: &[f64]) -> Option<(usize, f64)> {
-    let u = PiecewiseConstant::new(1, c.knots.clone(), values.to_vec()).ok()?;
-    let mut tr = Trajectory::default();
-    c.model.simulate(0.0, x0, 0, c.tf, &u, &[], &mut tr).ok()?;
-    Some((
-        tr.mode_final,
-        c.w.iter().zip(&tr.x_final).map(|(a, b)| a * b).sum(),
-    ))
+fn simulate(c: &Case, x0: &[f64], input: &PiecewiseConstant) -> Option<Execution> {
+    ExactFlow::new(SimSettings::default())
+        .unwrap()
+        .simulate(&c.sys, input, &Start::new(0, 0.0, x0), c.tf)
+        .ok()
 }
 
-/// Adjoint, central FD and dual gradients (x0 then theta) plus the trajectory.
-/// (adjoint, finite differences, dual numbers, trajectory).
-type Three = (Vec<f64>, Vec<f64>, Vec<f64>, Trajectory);
+fn final_cost(c: &Case, x0: &[f64], values: &[f64]) -> Option<(usize, f64)> {
+    let u = PiecewiseConstant::new(1, c.knots.clone(), values.to_vec()).ok()?;
+    let exec = simulate(c, x0, &u)?;
+    let (mode, x) = exec.final_state()?;
+    Some((mode, c.w.iter().zip(x).map(|(a, b)| a * b).sum()))
+}
+
+/// Adjoint, central FD and dual gradients (x0 then theta) plus the execution.
+type Three = (Vec<f64>, Vec<f64>, Vec<f64>, Execution);
 
 fn three_gradients(c: &Case) -> Option<Three> {
     let u = PiecewiseConstant::new(1, c.knots.clone(), c.values.clone()).unwrap();
-    let mut tr = Trajectory::default();
-    c.model
-        .simulate(0.0, &c.x0, 0, c.tf, &u, &[], &mut tr)
+    let tr = simulate(c, &c.x0, &u)?;
+    let mut g = Gradient::default();
+    Adjoint::default()
+        .gradient(&c.sys, &tr, &u, &c.w, &[], &mut g)
         .ok()?;
-    let mut g = CostGradient::default();
-    pwa_gradient(
-        c.model.system(),
-        &tr,
-        &u,
-        &c.w,
-        &[],
-        &mut CostateWorkspace::default(),
-        &mut g,
-    )
-    .ok()?;
-    let adj: Vec<f64> = g.d_x0.iter().chain(&g.d_theta).copied().collect();
+    let adj: Vec<f64> = g.d_x0.iter().chain(&g.d_input).copied().collect();
     let (mode_f, _) = final_cost(c, &c.x0, &c.values)?;
     let nx = c.x0.len();
     let mut fd = Vec::new();
@@ -85,8 +77,8 @@ fn three_gradients(c: &Case) -> Option<Three> {
         } else {
             vals[j - nx] = vals[j - nx].derivative();
         }
-        let run = dual_simulate(&c.spec, &x0, &c.knots, &vals, c.tf);
-        if run.events.len() != tr.transitions.len() || run.mode != tr.mode_final {
+        let run = dual_simulate(&c.sys, &x0, &c.knots, &vals, c.tf);
+        if run.events.len() != tr.events.len() || Some(run.mode) != tr.final_state().map(|f| f.0) {
             return None;
         }
         dual.push(c.w.iter().zip(&run.x).map(|(a, b)| a * b.eps).sum());
@@ -115,8 +107,7 @@ fn make_case(seed: u64, rotate: bool, pieces: usize, tf: f64) -> Case {
         0.4 + (seed % 3) as f64 * 0.2,
     ];
     Case {
-        model: SimExact::new(rs.sim, SimSettings::default()).unwrap(),
-        spec: rs.spec,
+        sys: rs.sys,
         x0: rs.x0,
         knots,
         values,
@@ -126,20 +117,16 @@ fn make_case(seed: u64, rotate: bool, pieces: usize, tf: f64) -> Case {
 }
 
 /// Well-posed for finite differences: transversal events away from knots and from t_f.
-fn well_posed(tr: &Trajectory, knots: &[f64]) -> bool {
-    tr.transitions.iter().all(|e| {
-        let dgf: f64 = e
-            .guard_gradient
-            .iter()
-            .zip(&e.f_minus)
-            .map(|(a, b)| a * b)
-            .sum();
-        let ng = e.guard_gradient.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let nf = e.f_minus.iter().map(|v| v * v).sum::<f64>().sqrt();
-        dgf.abs() > 0.05 * ng * nf
-            && knots.iter().all(|k| (k - e.t).abs() > 1e-4)
-            && (tr.tf - e.t) > 1e-4
-    })
+fn well_posed(tr: &Execution, knots: &[f64]) -> bool {
+    let tf = tr.t_end().unwrap();
+    tr.grazes.is_empty()
+        && tr.events.iter().all(|e| {
+            let ng = e.guard_gradient.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let nf = e.f_minus.iter().map(|v| v * v).sum::<f64>().sqrt();
+            e.normal_speed().abs() > 0.05 * ng * nf
+                && knots.iter().all(|k| (k - e.t).abs() > 1e-4)
+                && (tf - e.t) > 1e-4
+        })
 }
 
 proptest! {
@@ -152,8 +139,8 @@ proptest! {
         let c = make_case(seed, rotate, pieces, tf);
         let Some((adj, fd, dual, tr)) = three_gradients(&c) else { return Err(TestCaseError::reject("ill-posed")) };
         prop_assume!(well_posed(&tr, &c.knots));
-        prop_assert!(rel_err(&adj, &fd) < 1e-6, "adj {adj:?} fd {fd:?} ({} transitions)", tr.transitions.len());
-        prop_assert!(rel_err(&adj, &dual) < 1e-9, "adj {adj:?} dual {dual:?} ({} transitions)", tr.transitions.len());
+        prop_assert!(rel_err(&adj, &fd) < 1e-6, "adj {adj:?} fd {fd:?} ({} transitions)", tr.events.len());
+        prop_assert!(rel_err(&adj, &dual) < 1e-9, "adj {adj:?} dual {dual:?} ({} transitions)", tr.events.len());
     }
 }
 
@@ -170,7 +157,7 @@ fn windows_with_zero_one_two_and_many_transitions() {
             if !well_posed(&tr, &c.knots) {
                 continue;
             }
-            let n = tr.transitions.len();
+            let n = tr.events.len();
             let bucket = n.min(3);
             if seen.contains(&bucket) {
                 continue;
@@ -196,50 +183,60 @@ fn windows_with_zero_one_two_and_many_transitions() {
     );
 }
 
-/// hybrid-sim's exact flow and this crate's own exact simulator agree (two independent
-/// forward models of the same system).
+/// The independent dual-number simulator and hybrid-sim's exact flow agree on the execution
+/// (events and final state), so the dual gradients above test the adjoint, not a different
+/// trajectory. Piecewise-linear inputs (the polynomial path of the exact flow) agree with a
+/// refined piecewise-constant approximation's limit through the costate's quadrature.
 #[test]
-fn own_exact_simulator_agrees_with_hybrid_sim() {
+fn the_independent_simulator_agrees_with_the_exact_flow() {
     for seed in 0..20u64 {
         let c = make_case(seed, true, 3, 1.0);
-        let own = ExactPwa::new(c.spec.clone(), ExactPwaSettings::default()).unwrap();
         let u = PiecewiseConstant::new(1, c.knots.clone(), c.values.clone()).unwrap();
-        let (mut a, mut b) = (Trajectory::default(), Trajectory::default());
-        c.model
-            .simulate(0.0, &c.x0, 0, c.tf, &u, &[], &mut a)
+        let exec = simulate(&c, &c.x0, &u).unwrap();
+        let x0: Vec<Dual64> = c.x0.iter().map(|&v| Dual64::from(v)).collect();
+        let vals: Vec<Dual64> = c.values.iter().map(|&v| Dual64::from(v)).collect();
+        let run = dual_simulate(&c.sys, &x0, &c.knots, &vals, c.tf);
+        assert_eq!(run.events.len(), exec.events.len(), "seed {seed}");
+        for (a, b) in exec.events.iter().zip(&run.events) {
+            assert!((a.t - b).abs() < 1e-12, "seed {seed}: {} vs {b}", a.t);
+        }
+        let (_, xf) = exec.final_state().unwrap();
+        for (a, b) in xf.iter().zip(&run.x) {
+            assert!((a - b.re).abs() < 1e-9 * (1.0 + a.abs()), "seed {seed}");
+        }
+        // Piecewise-linear input: the adjoint (Gauss-Legendre path) against central differences.
+        let pl = PiecewiseLinear::new(1, c.knots.clone(), c.values.clone()).unwrap();
+        let run_pl = |vals: &[f64]| {
+            let input = PiecewiseLinear::new(1, c.knots.clone(), vals.to_vec()).unwrap();
+            ExactFlow::new(SimSettings::default())
+                .unwrap()
+                .simulate(&c.sys, &input, &Start::new(0, 0.0, &c.x0), c.tf)
+                .ok()
+        };
+        let Some(e) = run_pl(&c.values) else { continue };
+        if !well_posed(&e, &c.knots) {
+            continue;
+        }
+        let mut g = Gradient::default();
+        Adjoint::default()
+            .gradient(&c.sys, &e, &pl, &c.w, &[], &mut g)
             .unwrap();
-        own.simulate(0.0, &c.x0, 0, c.tf, &u, &[], &mut b).unwrap();
-        assert_eq!(a.transitions.len(), b.transitions.len(), "seed {seed}");
-        for (ea, eb) in a.transitions.iter().zip(&b.transitions) {
+        let h = 1e-6;
+        for j in 0..c.values.len() {
+            let (mut a, mut b) = (c.values.clone(), c.values.clone());
+            a[j] += h;
+            b[j] -= h;
+            let cost = |v: &[f64]| {
+                let e = run_pl(v).unwrap();
+                let (_, x) = e.final_state().unwrap();
+                c.w.iter().zip(x).map(|(p, q)| p * q).sum::<f64>()
+            };
+            let fd = (cost(&a) - cost(&b)) / (2.0 * h);
             assert!(
-                (ea.t - eb.t).abs() < 1e-12,
-                "seed {seed}: {} vs {}",
-                ea.t,
-                eb.t
+                (g.d_input[j] - fd).abs() < 1e-6 * (1.0 + fd.abs()),
+                "seed {seed} param {j}: {} vs {fd}",
+                g.d_input[j]
             );
         }
-        for (xa, xb) in a.x_final.iter().zip(&b.x_final) {
-            assert!((xa - xb).abs() < 1e-9 * (1.0 + xa.abs()), "seed {seed}");
-        }
-        // piecewise-linear input through the augmented polynomial flow
-        let pl =
-            hybrid_adjoint::PiecewiseLinear::new(1, c.knots.clone(), c.values.clone()).unwrap();
-        let (mut a, mut b) = (Trajectory::default(), Trajectory::default());
-        c.model
-            .simulate(0.0, &c.x0, 0, c.tf, &pl, &[], &mut a)
-            .unwrap();
-        own.simulate(0.0, &c.x0, 0, c.tf, &pl, &[], &mut b).unwrap();
-        assert_eq!(
-            a.transitions.len(),
-            b.transitions.len(),
-            "seed {seed} (linear)"
-        );
-        for (xa, xb) in a.x_final.iter().zip(&b.x_final) {
-            assert!(
-                (xa - xb).abs() < 1e-9 * (1.0 + xa.abs()),
-                "seed {seed} (linear)"
-            );
-        }
-        let _ = u.params();
     }
 }

@@ -3,13 +3,13 @@
 //! finite differences through hybrid-sim simulations.
 
 use hybrid_adjoint::{
-    AffineEntry, AffineParams, CostGradient, DiagonalQuadratic, GeneralSettings, InputSignal,
-    LinearParam, ParamAugmented, ParamGradient, ParametricModel, PiecewiseConstant,
-    WithRunningCost, running_cost_gradient, system_param_gradient, with_zero_cost,
+    Adjoint, AdjointSettings, AffineEntry, AffineParams, DiagonalQuadratic, Gradient, LinearParam,
+    ParamAugmented, ParametricModel, PointCost, WithRunningCost,
 };
 use hybrid_sim::examples::{AERIAL, GROUND, HopperParams, hopper};
 use hybrid_sim::{
-    AffineMode, ConstantInput, ExactFlow, Integrator, PwaHybrid, Rk45, SimSettings, Start,
+    AffineMode, ConstantInput, ExactFlow, InputSignal, Integrator, PiecewiseConstant, PwaHybrid,
+    Rk45, SimSettings, Start,
 };
 use proptest::prelude::*;
 
@@ -47,11 +47,12 @@ fn scalar_system(a: f64) -> PwaHybrid {
 }
 
 /// Backward steps with `h ||D_x F||_1 <= 0.01`: RK4 local error ~1e-12 relative.
-fn fine() -> GeneralSettings {
-    GeneralSettings {
+fn fine() -> Adjoint {
+    Adjoint::new(AdjointSettings {
         step_norm: 0.01,
-        ..GeneralSettings::default()
-    }
+        ..AdjointSettings::default()
+    })
+    .unwrap()
 }
 
 fn close(a: f64, b: f64, rel: f64) -> bool {
@@ -108,8 +109,10 @@ fn hopper_system_parameters_match_fd_of_exact_flow() {
         )
         .unwrap();
     assert!(exec.events.len() >= 2, "{} transitions", exec.events.len());
-    let mut g = ParamGradient::default();
-    system_param_gradient(&aug, &exec, &input, &[1.0, 0.0], &fine(), &mut g).unwrap();
+    let mut g = Gradient::default();
+    fine()
+        .gradient(&aug, &exec, &input, &[1.0, 0.0], &[], &mut g)
+        .unwrap();
     let height = |th: &[f64], x0: &[f64]| {
         let sys = model.system_at(th).unwrap();
         // A perturbed guard offset moves one guard but not the other: tolerate the
@@ -169,22 +172,37 @@ fn hopper_running_cost_matches_fd() {
             .simulate(
                 &sys,
                 &input,
-                &Start::new(AERIAL, 0.0, &with_zero_cost(&x0)),
+                &Start::new(AERIAL, 0.0, &sys.initial_state(&x0)),
                 tf,
             )
             .unwrap();
         assert!(exec.events.len() >= 2, "{} transitions", exec.events.len());
-        let mut g = CostGradient::default();
-        let j0 = running_cost_gradient(&sys, &exec, &input, &[0.0, 0.0], &fine(), &mut g).unwrap();
+        let mut g = Gradient::default();
+        fine()
+            .gradient(
+                &sys,
+                &exec,
+                &input,
+                &sys.final_gradient(&[0.0, 0.0]),
+                &[],
+                &mut g,
+            )
+            .unwrap();
+        let j0 = sys.integral(&exec);
         assert!(j0 > 0.0);
         let mut integral = |th: &[f64], x0: &[f64]| {
             let mut u = input.clone();
             u.set_params(th);
             let e = rk
-                .simulate(&sys, &u, &Start::new(AERIAL, 0.0, &with_zero_cost(x0)), tf)
+                .simulate(
+                    &sys,
+                    &u,
+                    &Start::new(AERIAL, 0.0, &sys.initial_state(x0)),
+                    tf,
+                )
                 .unwrap();
             assert_eq!(e.events.len(), exec.events.len());
-            e.segments.last().unwrap().x_end[2]
+            sys.integral(&e)
         };
         let th = input.params().to_vec();
         for k in 0..th.len() {
@@ -195,12 +213,12 @@ fn hopper_running_cost_matches_fd() {
             let fd = (integral(&a, &x0) - integral(&b, &x0)) / (2.0 * h);
             eprintln!(
                 "w {w} theta {k}: adjoint {:.12e} fd {fd:.12e}",
-                g.d_theta[k]
+                g.d_input[k]
             );
             assert!(
-                close(g.d_theta[k], fd, 1e-6),
+                close(g.d_input[k], fd, 1e-6),
                 "w {w} theta {k}: {} vs {fd}",
-                g.d_theta[k]
+                g.d_input[k]
             );
         }
         for j in 0..2 {
@@ -234,23 +252,26 @@ proptest! {
         let mut rk = Rk45::new(SimSettings { max_step: Some(t_end / 64.0), ..tight() }).unwrap();
         let xa = aug.initial_state(&[x0], &[a]).unwrap();
         let exec = rk.simulate(&aug, &none, &Start::new(0, 0.0, &xa), t_end).unwrap();
-        let mut g = ParamGradient::default();
-        system_param_gradient(&aug, &exec, &none, &[1.0], &fine(), &mut g).unwrap();
+        let mut g = Gradient::default();
+        fine().gradient(&aug, &exec, &none, &[1.0], &[], &mut g).unwrap();
         let e = (a * t_end).exp();
         prop_assert!(close(g.d_system[0], t_end * x0 * e, 1e-8), "{} vs {}", g.d_system[0], t_end * x0 * e);
         prop_assert!(close(g.d_x0[0], e, 1e-8));
 
         let sys = WithRunningCost::quadratic(aug, DiagonalQuadratic { state_weights: vec![1.0], input_weights: vec![] }).unwrap();
-        let exec = rk.simulate(&sys, &none, &Start::new(0, 0.0, &with_zero_cost(&xa)), t_end).unwrap();
-        let mut gc = CostGradient::default();
-        let j = running_cost_gradient(&sys, &exec, &none, &[0.0, 0.0], &fine(), &mut gc).unwrap();
+        let exec = rk.simulate(&sys, &none, &Start::new(0, 0.0, &sys.initial_state(&xa)), t_end).unwrap();
+        let mut gc = Gradient::default();
+        fine().gradient(&sys, &exec, &none, &sys.final_gradient(&[0.0, 0.0]), &[], &mut gc).unwrap();
+        let j = sys.integral(&exec);
         let e2 = (2.0 * a * t_end).exp();
         let jc = x0 * x0 * (e2 - 1.0) / (2.0 * a);
         let dx0 = x0 * (e2 - 1.0) / a;
         let da = x0 * x0 * (t_end * e2 / a - (e2 - 1.0) / (2.0 * a * a));
         prop_assert!(close(j, jc, 1e-8), "{j} vs {jc}");
         prop_assert!(close(gc.d_x0[0], dx0, 1e-8), "{} vs {dx0}", gc.d_x0[0]);
-        prop_assert!(close(gc.d_x0[1], da, 1e-7), "{} vs {da}", gc.d_x0[1]);
+        // The state is (x, z, a): the parameter stays last, its gradient in d_system.
+        prop_assert!(close(gc.d_system[0], da, 1e-7), "{} vs {da}", gc.d_system[0]);
+        prop_assert_eq!(gc.d_x0.len(), 2);
     }
 }
 
@@ -377,8 +398,10 @@ fn nonlinear_parametric_model_matches_fd() {
         )
         .unwrap();
     assert!(exec.events.len() >= 2, "{} bounces", exec.events.len());
-    let mut g = ParamGradient::default();
-    system_param_gradient(&aug, &exec, &input, &dphi, &fine(), &mut g).unwrap();
+    let mut g = Gradient::default();
+    fine()
+        .gradient(&aug, &exec, &input, &dphi, &[], &mut g)
+        .unwrap();
     let mut cost = |th: &[f64]| {
         let e = rk
             .simulate(
@@ -410,16 +433,10 @@ fn nonlinear_parametric_model_matches_fd() {
     }
 }
 
-/// Hopper physical parameters through [`AffineParams::linear`]: `theta = (stiffness k,
-/// damping b, rest length l, restitution c, gravity g)`, each entering `A`, `c`, the guard
-/// offsets and the touchdown reset as in `hybrid_sim::examples::hopper`. d(final height)/dtheta
-/// vs central differences of the exact flow of `hopper(params +- h)` (an independent build of
-/// the perturbed system).
-#[test]
-fn hopper_physical_parameters_match_fd_of_perturbed_hopper() {
-    let p = hopper_params();
+/// The hopper's physical parameters `(k, b, l, c, g)` as [`LinearParam`]s of its entries.
+fn physical_params(p: &HopperParams) -> Vec<LinearParam> {
     let m = p.mass;
-    let params = vec![
+    vec![
         LinearParam {
             value: p.stiffness,
             terms: vec![
@@ -508,7 +525,18 @@ fn hopper_physical_parameters_match_fd_of_perturbed_hopper() {
                 ),
             ],
         },
-    ];
+    ]
+}
+
+/// Hopper physical parameters through [`AffineParams::linear`]: `theta = (stiffness k,
+/// damping b, rest length l, restitution c, gravity g)`, each entering `A`, `c`, the guard
+/// offsets and the touchdown reset as in `hybrid_sim::examples::hopper`. d(final height)/dtheta
+/// vs central differences of the exact flow of `hopper(params +- h)` (an independent build of
+/// the perturbed system).
+#[test]
+fn hopper_physical_parameters_match_fd_of_perturbed_hopper() {
+    let p = hopper_params();
+    let params = physical_params(&p);
     let model = AffineParams::linear(hopper(&p).unwrap(), params).unwrap();
     let theta = model.theta0();
     let input = hopper_input();
@@ -524,8 +552,10 @@ fn hopper_physical_parameters_match_fd_of_perturbed_hopper() {
         )
         .unwrap();
     assert!(exec.events.len() >= 2, "{} transitions", exec.events.len());
-    let mut g = ParamGradient::default();
-    system_param_gradient(&aug, &exec, &input, &[1.0, 0.0], &fine(), &mut g).unwrap();
+    let mut g = Gradient::default();
+    fine()
+        .gradient(&aug, &exec, &input, &[1.0, 0.0], &[], &mut g)
+        .unwrap();
     let height = |th: &[f64]| {
         let q = HopperParams {
             stiffness: th[0],
@@ -550,6 +580,78 @@ fn hopper_physical_parameters_match_fd_of_perturbed_hopper() {
         b[k] -= h;
         let fd = (height(&a) - height(&b)) / (2.0 * h);
         eprintln!("physical {k}: adjoint {:.12e} fd {fd:.12e}", g.d_system[k]);
+        assert!(
+            close(g.d_system[k], fd, 1e-6),
+            "theta {k}: {} vs {fd}",
+            g.d_system[k]
+        );
+    }
+}
+
+/// Point costs at sample times in system parameters: `J = sum_k (h(t_k) - 0.1)^2` over 21
+/// samples of a window with a touchdown and a lift-off (a sample on each side of them), by
+/// the augmented costate with `PointCost`s, against central differences of the exact flow of
+/// the perturbed hopper sampled by `state_at`.
+#[test]
+fn point_costs_in_system_parameters_match_fd() {
+    let p = hopper_params();
+    let model = AffineParams::linear(hopper(&p).unwrap(), physical_params(&p)).unwrap();
+    let theta = model.theta0();
+    let input = hopper_input();
+    let (x0, tf) = ([0.12, -0.5], 0.2);
+    let times: Vec<f64> = (0..=20).map(|k| k as f64 * 0.01).collect();
+    let aug = ParamAugmented::new(model);
+    let xa = aug.initial_state(&x0, &theta).unwrap();
+    let exec = Rk45::new(tight())
+        .unwrap()
+        .simulate(&aug, &input, &Start::new(AERIAL, 0.0, &xa), tf)
+        .unwrap();
+    assert!(exec.events.len() >= 2, "{} transitions", exec.events.len());
+    let points: Vec<PointCost> = times
+        .iter()
+        .map(|&t| {
+            let (_, x) = exec.state_at(t).unwrap();
+            PointCost {
+                t,
+                dl_dx: vec![2.0 * (x[0] - 0.1), 0.0],
+                dl_du: vec![],
+            }
+        })
+        .collect();
+    let mut g = Gradient::default();
+    fine()
+        .gradient(&aug, &exec, &input, &[0.0, 0.0], &points, &mut g)
+        .unwrap();
+    let cost = |th: &[f64]| {
+        let q = HopperParams {
+            stiffness: th[0],
+            damping: th[1],
+            rest_length: th[2],
+            restitution: th[3],
+            gravity: th[4],
+            ..p
+        };
+        let e = ExactFlow::new(SimSettings::default())
+            .unwrap()
+            .simulate(
+                &hopper(&q).unwrap(),
+                &input,
+                &Start::new(AERIAL, 0.0, &x0),
+                tf,
+            )
+            .unwrap();
+        assert_eq!(e.events.len(), exec.events.len());
+        times
+            .iter()
+            .map(|&t| (e.state_at(t).unwrap().1[0] - 0.1).powi(2))
+            .sum::<f64>()
+    };
+    for k in 0..theta.len() {
+        let h = 1e-5 * theta[k].abs();
+        let (mut a, mut b) = (theta.clone(), theta.clone());
+        a[k] += h;
+        b[k] -= h;
+        let fd = (cost(&a) - cost(&b)) / (2.0 * h);
         assert!(
             close(g.d_system[k], fd, 1e-6),
             "theta {k}: {} vs {fd}",

@@ -1,13 +1,13 @@
 //! Special cases: the paper's jump, events on input knots and in the last step, smooth input
-//! parameterizations (piecewise linear, cubic spline) through transitions, errors.
+//! parameterizations (piecewise linear, cubic spline) through transitions, errors, and the
+//! regressions of defects found from outside.
 
-use hybrid_adjoint::{
-    AdjointError, CostGradient, CostateWorkspace, CubicSpline, ForwardModel, InputSignal,
-    PiecewiseConstant, PiecewiseLinear, SimExact, Trajectory, costate_jump, paper_costate_jump,
-    pwa_gradient, saltation_matrix, tangential_reset_jacobian,
-};
+use hybrid_adjoint::{Adjoint, AdjointError, AdjointSettings, Gradient};
 use hybrid_sim::examples::{AERIAL, HopperParams, hopper};
-use hybrid_sim::{AffineMode, HyperplaneGuard, Integrator, PwaHybrid, SimSettings, Start};
+use hybrid_sim::{
+    AffineMode, CubicSpline, Event, ExactFlow, Execution, HyperplaneGuard, InputSignal, Integrator,
+    PiecewiseConstant, PiecewiseLinear, PwaHybrid, SimSettings, Start,
+};
 use proptest::prelude::*;
 
 fn params() -> HopperParams {
@@ -22,38 +22,40 @@ fn params() -> HopperParams {
     }
 }
 
-fn model() -> SimExact {
-    SimExact::new(hopper(&params()).unwrap(), SimSettings::default()).unwrap()
+fn model() -> PwaHybrid {
+    hopper(&params()).unwrap()
 }
 
-/// J = w . x(tf), gradient w.r.t. (x0, theta) by the adjoint, and J for finite differences.
+fn run(sys: &PwaHybrid, input: &dyn InputSignal, mode: usize, x0: &[f64], tf: f64) -> Execution {
+    ExactFlow::new(SimSettings::default())
+        .unwrap()
+        .simulate(sys, input, &Start::new(mode, 0.0, x0), tf)
+        .unwrap()
+}
+
+/// J = w . x(tf), gradient w.r.t. (x0, theta) by the adjoint, and the execution.
 fn grad(
-    model: &SimExact,
+    sys: &PwaHybrid,
     input: &dyn InputSignal,
     x0: &[f64],
     tf: f64,
     w: &[f64],
-) -> (CostGradient, Trajectory) {
-    let mut tr = Trajectory::default();
-    model
-        .simulate(0.0, x0, AERIAL, tf, input, &[], &mut tr)
+) -> (Gradient, Execution) {
+    let tr = run(sys, input, AERIAL, x0, tf);
+    let mut g = Gradient::default();
+    Adjoint::default()
+        .gradient(sys, &tr, input, w, &[], &mut g)
         .unwrap();
-    let mut g = CostGradient::default();
-    pwa_gradient(
-        model.system(),
-        &tr,
-        input,
-        w,
-        &[],
-        &mut CostateWorkspace::default(),
-        &mut g,
-    )
-    .unwrap();
     (g, tr)
 }
 
+fn final_dot(exec: &Execution, w: &[f64]) -> f64 {
+    let (_, x) = exec.final_state().unwrap();
+    w.iter().zip(x).map(|(a, b)| a * b).sum()
+}
+
 fn cost<I: InputSignal + Clone>(
-    model: &SimExact,
+    sys: &PwaHybrid,
     input: &I,
     theta: &[f64],
     x0: &[f64],
@@ -62,11 +64,52 @@ fn cost<I: InputSignal + Clone>(
 ) -> f64 {
     let mut u = input.clone();
     u.set_params(theta);
-    let mut tr = Trajectory::default();
-    model
-        .simulate(0.0, x0, AERIAL, tf, &u, &[], &mut tr)
-        .unwrap();
-    w.iter().zip(&tr.x_final).map(|(a, b)| a * b).sum()
+    final_dot(&run(sys, &u, AERIAL, x0, tf), w)
+}
+
+/// A transition record with the given jump data (the rest is irrelevant to the jump).
+fn event(dr: &[f64], dg: &[f64], fm: &[f64], fp: &[f64]) -> Event {
+    Event {
+        t: 0.0,
+        mode_before: 0,
+        mode_after: 0,
+        guard: 0,
+        x_minus: vec![0.0; fm.len()],
+        x_plus: vec![0.0; fp.len()],
+        u: vec![],
+        f_minus: fm.to_vec(),
+        f_plus: fp.to_vec(),
+        guard_gradient: dg.to_vec(),
+        reset_jacobian: dr.to_vec(),
+        guard_residual: 0.0,
+    }
+}
+
+/// The paper's Definition 4 jump, `lambda- = lambda+ DR + F-^T (lambda+ F+) / |F-|^2`, written
+/// out here independently of the crate (valid where F- is orthogonal to the guard and DR is
+/// the derivative of R along the guard).
+fn paper_jump(lp: &[f64], dr: &[f64], fm: &[f64], fp: &[f64]) -> Vec<f64> {
+    let (nm, np) = (fm.len(), fp.len());
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let coef = dot(lp, fp) / dot(fm, fm);
+    (0..nm)
+        .map(|j| (0..np).map(|i| lp[i] * dr[i * nm + j]).sum::<f64>() + coef * fm[j])
+        .collect()
+}
+
+/// `DR (I - F- Dg / (Dg F-))`: DR restricted to the guard's tangent space along F-.
+fn tangential(dr: &[f64], dg: &[f64], fm: &[f64]) -> Vec<f64> {
+    let nm = dg.len();
+    let np = dr.len() / nm;
+    let dgf: f64 = dg.iter().zip(fm).map(|(a, b)| a * b).sum();
+    let mut out = dr.to_vec();
+    for i in 0..np {
+        let drf: f64 = (0..nm).map(|j| dr[i * nm + j] * fm[j]).sum();
+        for j in 0..nm {
+            out[i * nm + j] -= drf * dg[j] / dgf;
+        }
+    }
+    out
 }
 
 proptest! {
@@ -81,26 +124,27 @@ proptest! {
         let dr: Vec<f64> = v[6..15].to_vec();
         let lp = [v[15], v[16], 0.7];
         let mut general = [0.0; 3];
-        costate_jump(&lp, &dr, &dg, &fm, &fp, &mut general);
-        let mut drt = vec![0.0; 9];
-        tangential_reset_jacobian(&dr, &dg, &fm, &mut drt);
-        let mut paper = [0.0; 3];
-        paper_costate_jump(&lp, &drt, &fm, &fp, &mut paper);
+        event(&dr, &dg, &fm, &fp).costate_jump(&lp, &mut general);
+        let drt = tangential(&dr, &dg, &fm);
+        let paper = paper_jump(&lp, &drt, &fm, &fp);
         for j in 0..3 {
             prop_assert!((general[j] - paper[j]).abs() < 1e-12 * (1.0 + general[j].abs()), "{general:?} vs {paper:?}");
         }
         // And the general jump depends on DR only through its tangential part.
         let mut general_t = [0.0; 3];
-        costate_jump(&lp, &drt, &dg, &fm, &fp, &mut general_t);
+        event(&drt, &dg, &fm, &fp).costate_jump(&lp, &mut general_t);
         for j in 0..3 {
             prop_assert!((general[j] - general_t[j]).abs() < 1e-12 * (1.0 + general[j].abs()));
         }
-        // The saltation matrix carries F- to F+.
-        let mut xi = vec![0.0; 9];
-        saltation_matrix(&dr, &dg, &fm, &fp, &mut xi);
+        // The saltation matrix carries F- to F+, and lambda+ Xi is the jump.
+        let xi = event(&dr, &dg, &fm, &fp).saltation();
         for i in 0..3 {
             let s: f64 = (0..3).map(|j| xi[i * 3 + j] * fm[j]).sum();
             prop_assert!((s - fp[i]).abs() < 1e-12 * (1.0 + fp[i].abs()));
+        }
+        for j in 0..3 {
+            let s: f64 = (0..3).map(|i| lp[i] * xi[i * 3 + j]).sum();
+            prop_assert!((s - general[j]).abs() < 1e-12 * (1.0 + general[j].abs()));
         }
     }
 }
@@ -145,63 +189,36 @@ fn paper_formula_on_a_simulated_orthogonal_crossing() {
         },
     )
     .unwrap();
-    let m = SimExact::new(sys, SimSettings::default()).unwrap();
     let input = PiecewiseConstant::uniform(1, 0.0, 0.5, vec![0.3, -0.7, 1.1]).unwrap();
     let x0 = [0.2, 1.3];
     let w = [0.8, -0.4];
-    let mut tr = Trajectory::default();
-    m.simulate(0.0, &x0, 0, 1.5, &input, &[], &mut tr).unwrap();
-    assert_eq!(tr.transitions.len(), 1);
-    let e = &tr.transitions[0];
+    let tr = run(&sys, &input, 0, &x0, 1.5);
+    assert_eq!(tr.events.len(), 1);
+    let e = &tr.events[0];
     assert!(
         e.f_minus[1].abs() < 1e-15,
         "F- must be along the guard normal"
     );
     let lp = [0.37, -1.2];
     let mut general = [0.0; 2];
-    costate_jump(
-        &lp,
-        &e.reset_jacobian,
-        &e.guard_gradient,
-        &e.f_minus,
-        &e.f_plus,
-        &mut general,
-    );
-    let mut drt = [0.0; 4];
-    tangential_reset_jacobian(&e.reset_jacobian, &e.guard_gradient, &e.f_minus, &mut drt);
-    let mut paper = [0.0; 2];
-    paper_costate_jump(&lp, &drt, &e.f_minus, &e.f_plus, &mut paper);
+    e.costate_jump(&lp, &mut general);
+    let drt = tangential(&e.reset_jacobian, &e.guard_gradient, &e.f_minus);
+    let paper = paper_jump(&lp, &drt, &e.f_minus, &e.f_plus);
     assert!((general[0] - paper[0]).abs() < 1e-13 && (general[1] - paper[1]).abs() < 1e-13);
     // with the full (non-tangential) DR the paper's formula would be wrong here: DR F- != 0
-    let mut naive = [0.0; 2];
-    paper_costate_jump(&lp, &e.reset_jacobian, &e.f_minus, &e.f_plus, &mut naive);
+    let naive = paper_jump(&lp, &e.reset_jacobian, &e.f_minus, &e.f_plus);
     assert!((naive[0] - general[0]).abs() > 1e-3);
-    let mut g = CostGradient::default();
-    pwa_gradient(
-        m.system(),
-        &tr,
-        &input,
-        &w,
-        &[],
-        &mut CostateWorkspace::default(),
-        &mut g,
-    )
-    .unwrap();
+    let mut g = Gradient::default();
+    Adjoint::default()
+        .gradient(&sys, &tr, &input, &w, &[], &mut g)
+        .unwrap();
     let h = 1e-6;
     for j in 0..2 {
         let (mut xp, mut xm) = (x0, x0);
         xp[j] += h;
         xm[j] -= h;
-        let jp = {
-            let mut t = Trajectory::default();
-            m.simulate(0.0, &xp, 0, 1.5, &input, &[], &mut t).unwrap();
-            w[0] * t.x_final[0] + w[1] * t.x_final[1]
-        };
-        let jm = {
-            let mut t = Trajectory::default();
-            m.simulate(0.0, &xm, 0, 1.5, &input, &[], &mut t).unwrap();
-            w[0] * t.x_final[0] + w[1] * t.x_final[1]
-        };
+        let jp = final_dot(&run(&sys, &input, 0, &xp, 1.5), &w);
+        let jm = final_dot(&run(&sys, &input, 0, &xm, 1.5), &w);
         let fd = (jp - jm) / (2.0 * h);
         assert!(
             (g.d_x0[j] - fd).abs() < 1e-6 * (1.0 + fd.abs()),
@@ -212,7 +229,7 @@ fn paper_formula_on_a_simulated_orthogonal_crossing() {
 }
 
 fn central_fd<I: InputSignal + Clone>(
-    m: &SimExact,
+    m: &PwaHybrid,
     input: &I,
     x0: &[f64],
     tf: f64,
@@ -251,9 +268,9 @@ fn smooth_inputs_through_transitions() {
     let vals: Vec<f64> = (0..6).map(|k| 3.0 * (k as f64).sin()).collect();
     let pl = PiecewiseLinear::new(1, knots.clone(), vals.clone()).unwrap();
     let (g, tr) = grad(&m, &pl, &x0, 0.2, &w);
-    assert!(tr.transitions.len() >= 2);
+    assert!(tr.events.len() >= 2);
     assert_close(
-        &g.d_theta,
+        &g.d_input,
         &central_fd(&m, &pl, &x0, 0.2, &w, 1e-5),
         1e-6,
         "piecewise linear",
@@ -261,9 +278,9 @@ fn smooth_inputs_through_transitions() {
     let mut cs = CubicSpline::new(&knots, 1).unwrap();
     cs.set_params(&vals);
     let (g, tr) = grad(&m, &cs, &x0, 0.2, &w);
-    assert!(tr.transitions.len() >= 2);
+    assert!(tr.events.len() >= 2);
     assert_close(
-        &g.d_theta,
+        &g.d_input,
         &central_fd(&m, &cs, &x0, 0.2, &w, 1e-5),
         1e-6,
         "cubic spline",
@@ -278,7 +295,7 @@ fn transition_in_the_last_step() {
     let w = [1.0, 0.05];
     let input = PiecewiseConstant::uniform(1, 0.0, 0.01, vec![1.0; 10]).unwrap();
     let (_, tr) = grad(&m, &input, &x0, 0.5, &w);
-    let te = tr.transitions[0].t;
+    let te = tr.events[0].t;
     let tf = te + 1e-3;
     let input = PiecewiseConstant::uniform(
         1,
@@ -288,10 +305,10 @@ fn transition_in_the_last_step() {
     )
     .unwrap();
     let (g, tr) = grad(&m, &input, &x0, tf, &w);
-    assert_eq!(tr.transitions.len(), 1);
-    assert!(tr.transitions[0].t > 0.9 * tf && tr.tf - tr.transitions[0].t < 2e-3);
+    assert_eq!(tr.events.len(), 1);
+    assert!(tr.events[0].t > 0.9 * tf && tf - tr.events[0].t < 2e-3);
     assert_close(
-        &g.d_theta,
+        &g.d_input,
         &central_fd(&m, &input, &x0, tf, &w, 1e-6),
         1e-6,
         "last step",
@@ -316,9 +333,9 @@ fn event_exactly_on_an_input_knot() {
     let pc = PiecewiseConstant::new(1, vec![0.0, tk, 0.1], vec![u0, -4.0, 3.0]).unwrap();
     let (g, tr) = grad(&m, &pc, &x0, 0.15, &w);
     assert!(
-        (tr.transitions[0].t - tk).abs() < 1e-12,
+        (tr.events[0].t - tk).abs() < 1e-12,
         "event at {} not on the knot",
-        tr.transitions[0].t
+        tr.events[0].t
     );
     assert_eq!(g.events_on_knots, 1);
     let th = pc.params().to_vec();
@@ -335,11 +352,11 @@ fn event_exactly_on_an_input_knot() {
         let bwd = (3.0 * f0 - 4.0 * f(-h) + f(-2.0 * h)) / (2.0 * h);
         let scale = fwd.abs().max(bwd.abs()).max(1e-9);
         let ok =
-            (g.d_theta[j] - fwd).abs() < 1e-6 * scale || (g.d_theta[j] - bwd).abs() < 1e-6 * scale;
+            (g.d_input[j] - fwd).abs() < 1e-6 * scale || (g.d_input[j] - bwd).abs() < 1e-6 * scale;
         assert!(
             ok,
             "param {j}: adjoint {} forward {fwd} backward {bwd}",
-            g.d_theta[j]
+            g.d_input[j]
         );
         kink = kink.max((fwd - bwd).abs() / scale);
     }
@@ -350,9 +367,9 @@ fn event_exactly_on_an_input_knot() {
     // continuous input: the value at the knot is u0 from both sides
     let pl = PiecewiseLinear::new(1, vec![0.0, tk, 0.1], vec![u0, u0, 3.0]).unwrap();
     let (g, tr) = grad(&m, &pl, &x0, 0.15, &w);
-    assert!((tr.transitions[0].t - tk).abs() < 1e-12);
+    assert!((tr.events[0].t - tk).abs() < 1e-12);
     assert_close(
-        &g.d_theta,
+        &g.d_input,
         &central_fd(&m, &pl, &x0, 0.15, &w, 1e-6),
         1e-6,
         "knot, continuous input",
@@ -365,21 +382,31 @@ fn inconsistent_data_is_reported() {
     let m = model();
     let input = PiecewiseConstant::uniform(1, 0.0, 0.05, vec![1.0; 4]).unwrap();
     let (_, mut tr) = grad(&m, &input, &[0.12, -0.5], 0.2, &[1.0, 0.0]);
-    let mut g = CostGradient::default();
-    let mut ws = CostateWorkspace::default();
-    let e = pwa_gradient(m.system(), &tr, &input, &[1.0], &[], &mut ws, &mut g).unwrap_err();
-    assert!(e.to_string().contains("dphi"), "{e}");
-    tr.transitions[0].mode_minus = 1;
-    let e = pwa_gradient(m.system(), &tr, &input, &[1.0, 0.0], &[], &mut ws, &mut g).unwrap_err();
+    let mut g = Gradient::default();
+    let mut adj = Adjoint::default();
+    let e = adj
+        .gradient(&m, &tr, &input, &[1.0], &[], &mut g)
+        .unwrap_err();
+    assert!(e.to_string().contains("final_gradient"), "{e}");
+    let mut bad = tr.clone();
+    bad.events[0].mode_before = 1;
+    let e = adj
+        .gradient(&m, &bad, &input, &[1.0, 0.0], &[], &mut g)
+        .unwrap_err();
     assert!(
-        matches!(e, AdjointError::InvalidInput { .. }) && e.to_string().contains("transition 0"),
+        matches!(e, AdjointError::InvalidInput { .. }) && e.to_string().contains("event 0"),
         "{e}"
     );
-    let mut tr2 = tr.clone();
-    tr2.transitions[0].mode_minus = 0;
-    tr2.transitions[0].f_minus = vec![0.0, 1.0]; // tangent to the guard h = l
-    let e = pwa_gradient(m.system(), &tr2, &input, &[1.0, 0.0], &[], &mut ws, &mut g).unwrap_err();
+    tr.events[0].f_minus = vec![0.0, 1.0]; // tangent to the guard h = l
+    let e = adj
+        .gradient(&m, &tr, &input, &[1.0, 0.0], &[], &mut g)
+        .unwrap_err();
     assert!(matches!(e, AdjointError::Tangency { event: 0, .. }), "{e}");
+    let zero = AdjointSettings {
+        step_norm: 0.0,
+        ..AdjointSettings::default()
+    };
+    assert!(Adjoint::new(zero).is_err());
 }
 
 /// A ball in the plane `(h, v, x, vx)` under gravity 9.81 with a floor `h >= 0` (reset
@@ -417,11 +444,8 @@ fn ball_floor_wall() -> PwaHybrid {
 /// exact flow (the vertical motion does not see the wall).
 #[test]
 fn system_parameters_through_a_segment_without_dense_steps() {
-    use hybrid_adjoint::{
-        AffineEntry, AffineParams, GeneralSettings, ParamAugmented, ParamGradient,
-        system_param_gradient,
-    };
-    use hybrid_sim::{ConstantInput, ExactFlow, Rk45};
+    use hybrid_adjoint::{AffineEntry, AffineParams, ParamAugmented};
+    use hybrid_sim::{ConstantInput, Rk45};
     let model =
         AffineParams::new(ball_floor_wall(), vec![AffineEntry::C { mode: 0, row: 1 }]).unwrap();
     let aug = ParamAugmented::new(model.clone());
@@ -433,23 +457,18 @@ fn system_parameters_through_a_segment_without_dense_steps() {
         .simulate(&aug, &none, &Start::new(0, 0.0, &xa), 5.0)
         .unwrap();
     assert!(5.0 - exec.events.last().unwrap().t < 1e-13);
-    let mut g = ParamGradient::default();
-    let fine = GeneralSettings {
+    let mut g = Gradient::default();
+    let fine = AdjointSettings {
         step_norm: 0.01,
-        ..GeneralSettings::default()
+        ..AdjointSettings::default()
     };
-    system_param_gradient(&aug, &exec, &none, &[1.0, 0.0, 0.0, 0.0], &fine, &mut g).unwrap();
+    Adjoint::new(fine)
+        .unwrap()
+        .gradient(&aug, &exec, &none, &[1.0, 0.0, 0.0, 0.0], &[], &mut g)
+        .unwrap();
     let height = |c: f64, h0: f64| {
         let sys = model.system_at(&[c]).unwrap();
-        let e = ExactFlow::new(SimSettings::default())
-            .unwrap()
-            .simulate(
-                &sys,
-                &none,
-                &Start::new(0, 0.0, &[h0, 0.0, 1e-14, 2.0]),
-                5.0,
-            )
-            .unwrap();
+        let e = run(&sys, &none, 0, &[h0, 0.0, 1e-14, 2.0], 5.0);
         e.final_state().unwrap().1[0]
     };
     let h = 1e-6;
@@ -491,23 +510,13 @@ fn grazes_are_counted_with_the_gradient() {
             HyperplaneGuard::identity_reset(vec![-1.0, 0.0], 1.0 + gap, 0),
         )
         .unwrap();
-        let m = SimExact::new(sys, SimSettings::default()).unwrap();
         let input = PiecewiseConstant::uniform(1, 0.0, 0.5, vec![0.0; 4]).unwrap();
-        let mut tr = Trajectory::default();
-        m.simulate(0.0, &[0.0, 2.0], 0, 2.0, &input, &[], &mut tr)
+        let tr = run(&sys, &input, 0, &[0.0, 2.0], 2.0);
+        assert!(tr.events.is_empty());
+        let mut g = Gradient::default();
+        Adjoint::default()
+            .gradient(&sys, &tr, &input, &[1.0, 0.0], &[], &mut g)
             .unwrap();
-        assert!(tr.transitions.is_empty());
-        let mut g = CostGradient::default();
-        pwa_gradient(
-            m.system(),
-            &tr,
-            &input,
-            &[1.0, 0.0],
-            &[],
-            &mut CostateWorkspace::default(),
-            &mut g,
-        )
-        .unwrap();
         assert_eq!(g.grazes, want, "gap {gap:e}");
     }
 }

@@ -2,6 +2,8 @@
 
 use std::sync::Arc;
 
+use pwa_core::dense::{dot, vec_mat};
+
 use crate::taylor::{MAX_TERMS, ModeInfo, taylor_derivatives, taylor_eval};
 
 /// How a segment can be evaluated between its ends.
@@ -191,28 +193,37 @@ pub struct Event {
 impl Event {
     /// Normal speed `grad g . F(x-)` (negative for a crossing).
     pub fn normal_speed(&self) -> f64 {
-        self.guard_gradient
-            .iter()
-            .zip(&self.f_minus)
-            .map(|(a, b)| a * b)
-            .sum()
+        dot(&self.guard_gradient, &self.f_minus)
     }
 
-    /// Saltation matrix `Xi = DR + (F+ - DR F-) grad g^T / (grad g . F-)`, row-major
-    /// `len(x_plus) x len(x_minus)`: the jump of the state variation, `dx+ = Xi dx-`.
-    /// The costate jumps with its transpose: `lambda- = Xi^T lambda+`.
+    /// The costate's jump at this transition, `lambda- = lambda+ Xi` with the saltation
+    /// matrix `Xi = DR + (F+ - DR F-) grad g^T / (grad g . F-)`, without forming `Xi`:
+    /// `lambda- = lambda+ DR + [(lambda+ F+ - lambda+ DR F-) / (grad g . F-)] grad g`.
+    /// `lambda_plus` has the length of `x_plus`, `lambda_minus` of `x_minus`. Returns
+    /// `grad g . F-` (negative for a crossing; near zero is a tangency). This is the one place
+    /// where the workspace computes the jump (see docs/adjoint.md).
+    pub fn costate_jump(&self, lambda_plus: &[f64], lambda_minus: &mut [f64]) -> f64 {
+        let (nm, np) = (self.x_minus.len(), self.x_plus.len());
+        vec_mat(np, nm, lambda_plus, &self.reset_jacobian, lambda_minus);
+        let dgf = dot(&self.guard_gradient, &self.f_minus);
+        let coef = (dot(lambda_plus, &self.f_plus) - dot(&lambda_minus[..nm], &self.f_minus)) / dgf;
+        for j in 0..nm {
+            lambda_minus[j] += coef * self.guard_gradient[j];
+        }
+        dgf
+    }
+
+    /// Saltation matrix `Xi` (row-major `len(x_plus) x len(x_minus)`): the jump of the state
+    /// variation, `dx+ = Xi dx-`. Row i is the costate jump of the unit covector e_i
+    /// ([`Event::costate_jump`]), so `Xi F- = F+` and `lambda- = lambda+ Xi`.
     pub fn saltation(&self) -> Vec<f64> {
-        let n = self.x_minus.len();
-        let nt = self.x_plus.len();
-        let mut drf = vec![0.0; nt];
-        pwa_core::dense::mat_vec(nt, n, &self.reset_jacobian, &self.f_minus, &mut drf);
-        let speed = self.normal_speed();
-        let mut xi = self.reset_jacobian.clone();
-        for i in 0..nt {
-            let w = (self.f_plus[i] - drf[i]) / speed;
-            for j in 0..n {
-                xi[i * n + j] += w * self.guard_gradient[j];
-            }
+        let (nm, np) = (self.x_minus.len(), self.x_plus.len());
+        let mut xi = vec![0.0; np * nm];
+        let mut e = vec![0.0; np];
+        for i in 0..np {
+            e[i] = 1.0;
+            self.costate_jump(&e, &mut xi[i * nm..(i + 1) * nm]);
+            e[i] = 0.0;
         }
         xi
     }

@@ -1,4 +1,5 @@
-//! Parameterized input signals `u(t; theta)`.
+//! Parameterized input signals `u(t; theta)`: constant, piecewise constant, piecewise linear,
+//! natural cubic spline.
 //!
 //! The same trait is used by the integrators (which stop exactly on [`InputSignal::breakpoints`])
 //! and by `hybrid-adjoint` (which differentiates with respect to the parameters `theta`).
@@ -278,5 +279,212 @@ impl InputSignal for PiecewiseLinear {
     }
     fn polynomial_degree(&self) -> Option<usize> {
         Some(1)
+    }
+}
+
+/// Natural cubic spline through knot values, one spline per input channel.
+///
+/// Parameters are the knot values, knot-major like hybrid-sim's inputs:
+/// `theta[i * dim + ch] = u_ch(t_i)`.
+/// The spline is linear in theta, so `param_jacobian` does not depend on theta. Before the
+/// first knot and after the last one the input is held at the end value (constant
+/// extrapolation, continuous). Bounds on theta bound u at the knots only: between knots a
+/// cubic spline may overshoot (use piecewise-linear inputs when bounds must hold everywhere).
+#[derive(Debug, Clone)]
+pub struct CubicSpline {
+    knots: Vec<f64>,
+    dim: usize,
+    theta: Vec<f64>,
+    /// Maps knot values to second derivatives: `m = s * values` (n_knots x n_knots).
+    s: Vec<f64>,
+}
+
+impl CubicSpline {
+    /// Spline with `dim` channels on strictly increasing `knots` (at least 2), all values zero.
+    pub fn new(knots: &[f64], dim: usize) -> Result<Self, SimError> {
+        let k = knots.len();
+        if k < 2 {
+            return Err(SimError::InvalidArgument(format!(
+                "CubicSpline: need at least 2 knots, got {k}"
+            )));
+        }
+        if dim == 0 {
+            return Err(SimError::InvalidArgument(
+                "CubicSpline: input dimension must be positive".into(),
+            ));
+        }
+        check_knots(knots, "CubicSpline")?;
+        // Natural spline: M_0 = M_{k-1} = 0 and for interior i
+        // h_{i-1} M_{i-1} + 2 (h_{i-1} + h_i) M_i + h_i M_{i+1} = 6 (d_i - d_{i-1}).
+        let mut s = vec![0.0; k * k];
+        if k > 2 {
+            let n = k - 2;
+            let h: Vec<f64> = (0..k - 1).map(|i| knots[i + 1] - knots[i]).collect();
+            for col in 0..k {
+                // right-hand side for unit data e_col
+                let y = |i: usize| if i == col { 1.0 } else { 0.0 };
+                let mut rhs: Vec<f64> = (1..=n)
+                    .map(|i| 6.0 * ((y(i + 1) - y(i)) / h[i] - (y(i) - y(i - 1)) / h[i - 1]))
+                    .collect();
+                // Thomas algorithm
+                let mut diag: Vec<f64> = (1..=n).map(|i| 2.0 * (h[i - 1] + h[i])).collect();
+                for j in 1..n {
+                    let w = h[j] / diag[j - 1];
+                    diag[j] -= w * h[j];
+                    rhs[j] -= w * rhs[j - 1];
+                }
+                let mut m = vec![0.0; n];
+                m[n - 1] = rhs[n - 1] / diag[n - 1];
+                for j in (0..n - 1).rev() {
+                    m[j] = (rhs[j] - h[j + 1] * m[j + 1]) / diag[j];
+                }
+                for j in 0..n {
+                    s[(j + 1) * k + col] = m[j];
+                }
+            }
+        }
+        Ok(Self {
+            knots: knots.to_vec(),
+            dim,
+            theta: vec![0.0; dim * k],
+            s,
+        })
+    }
+
+    /// Weights of every knot value in u(t): `w[j]` multiplies knot value j of each channel.
+    fn weights(&self, t: f64, w: &mut [f64]) {
+        let k = self.knots.len();
+        w[..k].iter_mut().for_each(|v| *v = 0.0);
+        if t <= self.knots[0] {
+            w[0] = 1.0;
+            return;
+        }
+        if t >= self.knots[k - 1] {
+            w[k - 1] = 1.0;
+            return;
+        }
+        let i = self.knots.partition_point(|&x| x <= t) - 1;
+        let i = i.min(k - 2);
+        let h = self.knots[i + 1] - self.knots[i];
+        let a = (self.knots[i + 1] - t) / h;
+        let b = 1.0 - a;
+        let c = (a * a * a - a) * h * h / 6.0;
+        let d = (b * b * b - b) * h * h / 6.0;
+        w[i] += a;
+        w[i + 1] += b;
+        for j in 0..k {
+            w[j] += c * self.s[i * k + j] + d * self.s[(i + 1) * k + j];
+        }
+    }
+}
+
+impl InputSignal for CubicSpline {
+    fn dim(&self) -> usize {
+        self.dim
+    }
+    fn n_params(&self) -> usize {
+        self.theta.len()
+    }
+    fn params(&self) -> &[f64] {
+        &self.theta
+    }
+    fn set_params(&mut self, theta: &[f64]) {
+        assert_eq!(
+            theta.len(),
+            self.theta.len(),
+            "CubicSpline::set_params length"
+        );
+        self.theta.copy_from_slice(theta);
+    }
+    fn eval(&self, t: f64, u: &mut [f64]) {
+        let k = self.knots.len();
+        // Stack buffer for small knot counts, heap otherwise.
+        let mut small = [0.0; 64];
+        let mut big = Vec::new();
+        let w: &mut [f64] = if k <= 64 {
+            &mut small[..k]
+        } else {
+            big.resize(k, 0.0);
+            &mut big
+        };
+        self.weights(t, w);
+        for ch in 0..self.dim {
+            u[ch] = (0..k).map(|j| w[j] * self.theta[j * self.dim + ch]).sum();
+        }
+    }
+    fn param_jacobian(&self, t: f64, out: &mut [f64]) {
+        let k = self.knots.len();
+        let np = self.theta.len();
+        out[..self.dim * np].iter_mut().for_each(|v| *v = 0.0);
+        let mut w = vec![0.0; k];
+        self.weights(t, &mut w);
+        for ch in 0..self.dim {
+            for j in 0..k {
+                out[ch * np + j * self.dim + ch] = w[j];
+            }
+        }
+    }
+    fn breakpoints(&self) -> &[f64] {
+        &self.knots
+    }
+    fn polynomial_degree(&self) -> Option<usize> {
+        Some(3)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cubic_spline_interpolates_knots_and_is_c2() {
+        let knots = [0.0, 0.3, 0.5, 1.1, 1.4];
+        let mut s = CubicSpline::new(&knots, 1).unwrap();
+        let vals = [1.0, -2.0, 0.5, 3.0, -1.0];
+        s.set_params(&vals);
+        let mut u = [0.0];
+        for (i, &t) in knots.iter().enumerate() {
+            s.eval(t, &mut u);
+            assert!((u[0] - vals[i]).abs() < 1e-12);
+        }
+        // continuity of first and second derivative at an interior knot
+        let f = |t: f64| {
+            let mut u = [0.0];
+            s.eval(t, &mut u);
+            u[0]
+        };
+        let h = 1e-4;
+        for &t in &knots[1..4] {
+            let dl = (3.0 * f(t) - 4.0 * f(t - h) + f(t - 2.0 * h)) / (2.0 * h);
+            let dr = (-3.0 * f(t) + 4.0 * f(t + h) - f(t + 2.0 * h)) / (2.0 * h);
+            assert!((dl - dr).abs() < 1e-4, "C1 at {t}: {dl} vs {dr}");
+            let d2l = (f(t) - 2.0 * f(t - h) + f(t - 2.0 * h)) / (h * h);
+            let d2r = (f(t) - 2.0 * f(t + h) + f(t + 2.0 * h)) / (h * h);
+            assert!(
+                (d2l - d2r).abs() < 0.05 * (1.0 + d2l.abs()),
+                "C2 at {t}: {d2l} vs {d2r}"
+            );
+        }
+        // natural end condition: second derivative ~ 0 at the first knot (from the right)
+        let t = knots[0];
+        let d2 = (f(t) - 2.0 * f(t + h) + f(t + 2.0 * h)) / (h * h);
+        assert!(d2.abs() < 0.05, "natural end: {d2}");
+    }
+
+    #[test]
+    fn cubic_spline_jacobian_matches_linearity() {
+        let knots = [0.0, 0.2, 0.7, 1.0];
+        let mut s = CubicSpline::new(&knots, 2).unwrap();
+        let theta: Vec<f64> = (0..8).map(|i| (i as f64 * 0.7).sin()).collect();
+        s.set_params(&theta);
+        let t = 0.45;
+        let mut jac = vec![0.0; 2 * 8];
+        s.param_jacobian(t, &mut jac);
+        let mut u = [0.0; 2];
+        s.eval(t, &mut u);
+        for ch in 0..2 {
+            let lin: f64 = (0..8).map(|j| jac[ch * 8 + j] * theta[j]).sum();
+            assert!((lin - u[ch]).abs() < 1e-13);
+        }
     }
 }

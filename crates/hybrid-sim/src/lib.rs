@@ -5,7 +5,7 @@
 //!   `g(x) >= 0` inside the domain that fire when `g` becomes negative, resets with Jacobians.
 //!   Define one from closures with [`FnSystem::builder`], or as a piecewise-affine [`PwaHybrid`].
 //! - [`InputSignal`]: parameterized inputs `u(t; theta)` ([`ConstantInput`], [`PiecewiseConstant`],
-//!   [`PiecewiseLinear`]), shared with `hybrid-adjoint`.
+//!   [`PiecewiseLinear`], [`CubicSpline`]), shared with `hybrid-adjoint`.
 //! - Integrators behind one interface, [`Integrator`]: `simulate_into(system, input, start,
 //!   t_end, execution)`. [`Rk45`] (adaptive Dormand-Prince 5(4), dense output, event location on
 //!   the interpolant) integrates any system; [`ExactFlow`] (matrix exponentials, crossings
@@ -64,7 +64,7 @@ pub use convert::{ConvertOptions, discrete_to_hybrid, discretize_zoh, hybrid_to_
 pub use error::SimError;
 pub use exact::{ExactFlow, MAX_INPUT_DEGREE, affine_flow_constant};
 pub use execution::{Event, Execution, Graze, Samples, Segment, SimStats};
-pub use input::{ConstantInput, InputSignal, PiecewiseConstant, PiecewiseLinear};
+pub use input::{ConstantInput, CubicSpline, InputSignal, PiecewiseConstant, PiecewiseLinear};
 pub use integrator::{Integrator, Start};
 pub use pwa::{AffineMode, HyperplaneGuard, PwaHybrid};
 pub use rk::Rk45;

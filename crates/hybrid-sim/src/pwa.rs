@@ -351,4 +351,7 @@ impl crate::HybridSystem for PwaHybrid {
     fn mode_name(&self, mode: usize) -> String {
         self.names[mode].clone()
     }
+    fn affine_mode(&self, mode: usize) -> Option<&AffineMode> {
+        Some(&self.modes[mode])
+    }
 }

@@ -10,7 +10,7 @@
 
 use std::sync::Arc;
 
-use crate::SimError;
+use crate::{AffineMode, SimError};
 
 /// A hybrid dynamical system H = (D, F, G, R) with inputs.
 pub trait HybridSystem: Send + Sync {
@@ -41,6 +41,18 @@ pub trait HybridSystem: Send + Sync {
     /// Optional mode names for messages and plots.
     fn mode_name(&self, mode: usize) -> String {
         format!("mode {mode}")
+    }
+    /// The mode's vector field when it is affine and time-invariant, `x' = A x + B u + c`
+    /// (default `None`). With it, `hybrid-adjoint` propagates the costate in this mode exactly
+    /// (matrix exponentials) instead of by Runge-Kutta on the dense output.
+    fn affine_mode(&self, _mode: usize) -> Option<&AffineMode> {
+        None
+    }
+    /// Number of constant system parameters carried as the last entries of every mode's
+    /// state (the paper's Section 3.3: `theta' = 0`, `theta+ = theta`; default 0).
+    /// `hybrid-adjoint` reports the gradient in them apart from the one in the initial state.
+    fn n_system_params(&self) -> usize {
+        0
     }
 }
 

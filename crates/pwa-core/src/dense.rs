@@ -66,10 +66,13 @@ fn fail(function: &'static str, reason: impl Into<String>) -> DenseError {
 // ---------------------------------------------------------------------------------------------
 // Row-major kernels.
 
+// The kernels are `#[inline]` so that callers in other crates get them inlined (they are
+// called per integration step on 2 x 2 to 20 x 20 matrices); shapes are checked in debug builds.
+
 /// `out = a b` for `a` of shape `r x k` and `b` of shape `k x c`.
-#[track_caller]
+#[inline]
 pub fn mat_mul(r: usize, k: usize, c: usize, a: &[f64], b: &[f64], out: &mut [f64]) {
-    assert!(a.len() >= r * k && b.len() >= k * c && out.len() >= r * c);
+    debug_assert!(a.len() >= r * k && b.len() >= k * c && out.len() >= r * c);
     for i in 0..r {
         let row = &mut out[i * c..(i + 1) * c];
         row.fill(0.0);
@@ -86,27 +89,37 @@ pub fn mat_mul(r: usize, k: usize, c: usize, a: &[f64], b: &[f64], out: &mut [f6
 }
 
 /// `y = a x` for `a` of shape `rows x cols`.
-#[track_caller]
+#[inline]
 pub fn mat_vec(rows: usize, cols: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
-    assert!(a.len() >= rows * cols && x.len() >= cols && y.len() >= rows);
+    debug_assert!(a.len() >= rows * cols && x.len() >= cols && y.len() >= rows);
     for i in 0..rows {
-        y[i] = dot(&a[i * cols..(i + 1) * cols], &x[..cols]);
+        let row = &a[i * cols..(i + 1) * cols];
+        let mut s = 0.0;
+        for j in 0..cols {
+            s += row[j] * x[j];
+        }
+        y[i] = s;
     }
 }
 
 /// `y += a x` for `a` of shape `rows x cols`.
-#[track_caller]
+#[inline]
 pub fn mat_vec_add(rows: usize, cols: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
-    assert!(a.len() >= rows * cols && x.len() >= cols && y.len() >= rows);
+    debug_assert!(a.len() >= rows * cols && x.len() >= cols && y.len() >= rows);
     for i in 0..rows {
-        y[i] += dot(&a[i * cols..(i + 1) * cols], &x[..cols]);
+        let row = &a[i * cols..(i + 1) * cols];
+        let mut s = 0.0;
+        for j in 0..cols {
+            s += row[j] * x[j];
+        }
+        y[i] += s;
     }
 }
 
 /// `y = x a` for a row vector `x` (length `rows`) and `a` of shape `rows x cols`.
-#[track_caller]
+#[inline]
 pub fn vec_mat(rows: usize, cols: usize, x: &[f64], a: &[f64], y: &mut [f64]) {
-    assert!(a.len() >= rows * cols && x.len() >= rows && y.len() >= cols);
+    debug_assert!(a.len() >= rows * cols && x.len() >= rows && y.len() >= cols);
     y[..cols].fill(0.0);
     for i in 0..rows {
         let xi = x[i];
@@ -131,6 +144,7 @@ pub fn norm2(a: &[f64]) -> f64 {
 }
 
 /// Induced 1-norm (largest column sum) of an `n x n` matrix.
+#[inline]
 pub fn norm1(n: usize, a: &[f64]) -> f64 {
     let mut best = 0.0f64;
     for j in 0..n {
@@ -144,6 +158,7 @@ pub fn norm1(n: usize, a: &[f64]) -> f64 {
 }
 
 /// The `n x n` identity.
+#[inline]
 pub fn identity(n: usize) -> Vec<f64> {
     let mut m = vec![0.0; n * n];
     for i in 0..n {

@@ -1,18 +1,16 @@
-//! Shared test helpers: random hopper-like PWA systems in random per-mode coordinates, and an
-//! independent forward-mode (dual number) simulator for them.
+//! Shared test helpers: random hopper-like PWA systems in random per-mode coordinates, an
+//! independent forward-mode (dual number) simulator for them, and a wrapper that hides a
+//! system's affine modes (so the Runge-Kutta costate runs on it).
 #![allow(dead_code)]
 
-use hybrid_adjoint::{AffineGuard, AffineMode, PwaSpec};
-use hybrid_sim::{HyperplaneGuard, PwaHybrid};
+use hybrid_sim::{AffineMode, HybridSystem, HyperplaneGuard, PwaHybrid};
 use num_dual::Dual64;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// A random system in two descriptions (hybrid-sim's and this crate's own `PwaSpec`).
+/// A random system and its initial state (in mode 0 coordinates).
 pub struct RandomSystem {
-    pub sim: PwaHybrid,
-    pub spec: PwaSpec,
-    /// Initial state (in mode 0 coordinates).
+    pub sys: PwaHybrid,
     pub x0: Vec<f64>,
 }
 
@@ -61,34 +59,25 @@ pub fn random_hopper(seed: u64, rotate: bool) -> RandomSystem {
     let a_phys = [[0.0, 1.0, 0.0, 0.0], [0.0, 1.0, -k / m, -b / m]];
     let b_phys = [[0.0, 1.0 / m], [0.0, 1.0 / m]];
     let c_phys = [[0.0, -g], [0.0, -g + k * l / m]];
-    let mut modes = Vec::new();
-    let mut sim = PwaHybrid::new(1);
+    let mut sys = PwaHybrid::new(1);
     for md in 0..2 {
         let ti = inv2(&t[md]);
         let a = mul2(&mul2(&t[md], &a_phys[md]), &ti);
         let bb = mv2(&t[md], &b_phys[md]);
         let cc = mv2(&t[md], &c_phys[md]);
-        modes.push(AffineMode {
-            a: a.to_vec(),
-            b: bb.to_vec(),
-            c: cc.to_vec(),
-        });
-        sim.add_mode(
-            hybrid_sim::AffineMode::from_rows(2, 1, a.to_vec(), bb.to_vec(), cc.to_vec()).unwrap(),
-        )
-        .unwrap();
+        sys.add_mode(AffineMode::from_rows(2, 1, a.to_vec(), bb.to_vec(), cc.to_vec()).unwrap())
+            .unwrap();
     }
     // Guards in physical coordinates, hybrid-sim convention (g >= 0 inside, fires when < 0):
     // aerial: g = h - l; ground: g = l - h. Resets: touchdown (h, c v), lift-off identity.
     let normals = [[1.0, 0.0], [-1.0, 0.0]];
     let offsets = [-l, l];
     let resets = [[1.0, 0.0, 0.0, c], [1.0, 0.0, 0.0, 1.0]];
-    let mut guards = Vec::new();
     for md in 0..2 {
         let to = 1 - md;
         let nt = vm2(&normals[md], &inv2(&t[md]));
         let mt = mul2(&mul2(&t[to], &resets[md]), &inv2(&t[md]));
-        sim.add_guard(
+        sys.add_guard(
             md,
             HyperplaneGuard {
                 normal: nt.to_vec(),
@@ -99,27 +88,12 @@ pub fn random_hopper(seed: u64, rotate: bool) -> RandomSystem {
             },
         )
         .unwrap();
-        // own convention: fires when n . x - offset goes from < 0 to >= 0
-        guards.push(AffineGuard {
-            from: md,
-            to,
-            normal: vec![-nt[0], -nt[1]],
-            offset: offsets[md],
-            reset: mt.to_vec(),
-            shift: vec![0.0, 0.0],
-        });
     }
-    let spec = PwaSpec {
-        dims: vec![2, 2],
-        input_dim: 1,
-        modes,
-        guards,
-    };
     // start in the air above the leg, moving
     let h0 = l + r.random_range(0.05..0.3);
     let v0 = r.random_range(-1.5..0.5);
     let x0 = mv2(&t[0], &[h0, v0]).to_vec();
-    RandomSystem { sim, spec, x0 }
+    RandomSystem { sys, x0 }
 }
 
 // ---------- dual-number forward simulator (independent of the adjoint) ----------
@@ -170,20 +144,19 @@ fn dexpm(m: &[D], k: usize, h: D) -> Vec<D> {
     out
 }
 
-fn flow(spec: &PwaSpec, mode: usize, x: &[D], u: &[D], h: D) -> Vec<D> {
+fn flow(sys: &PwaHybrid, mode: usize, x: &[D], u: &[D], h: D) -> Vec<D> {
     // augmented (x, 1): [[A, B u + c], [0, 0]]
-    let n = spec.dims[mode];
-    let p = spec.input_dim;
+    let md = &sys.modes()[mode];
+    let (n, p) = (md.n(), md.p());
     let k = n + 1;
-    let md = &spec.modes[mode];
     let mut m = vec![D::from(0.0); k * k];
     for i in 0..n {
         for j in 0..n {
-            m[i * k + j] = D::from(md.a[i * n + j]);
+            m[i * k + j] = D::from(md.a()[i * n + j]);
         }
-        let mut v = D::from(md.c[i]);
+        let mut v = D::from(md.c()[i]);
         for j in 0..p {
-            v += u[j] * md.b[i * p + j];
+            v += u[j] * md.b()[i * p + j];
         }
         m[i * k + n] = v;
     }
@@ -199,8 +172,9 @@ fn flow(spec: &PwaSpec, mode: usize, x: &[D], u: &[D], h: D) -> Vec<D> {
         .collect()
 }
 
-fn gval(gd: &AffineGuard, x: &[D]) -> D {
-    let mut v = D::from(-gd.offset);
+/// The guard `a . x + b` (>= 0 inside, fires when it falls below 0), in dual numbers.
+fn gval(gd: &HyperplaneGuard, x: &[D]) -> D {
+    let mut v = D::from(gd.offset);
     for (a, xi) in gd.normal.iter().zip(x) {
         v += *xi * *a;
     }
@@ -214,12 +188,13 @@ pub struct DualRun {
     pub events: Vec<f64>,
 }
 
-/// Simulates `spec` from `x0` at t = 0 to `tf` under a piecewise-constant input (hybrid-sim
-/// convention: `values[k * p + i]` on `[knots[k], knots[k+1])`), all in dual numbers. Event
-/// times are found on real parts by sub-stepping and bisection, then refined by one Newton
-/// step in dual arithmetic (implicit-function derivative of the event time).
-pub fn dual_simulate(spec: &PwaSpec, x0: &[D], knots: &[f64], values: &[D], tf: f64) -> DualRun {
-    let p = spec.input_dim;
+/// Simulates `sys` from `x0` in mode 0 at t = 0 to `tf` under a piecewise-constant input
+/// (`values[k * p + i]` on `[knots[k], knots[k+1])`), all in dual numbers, without any of
+/// hybrid-sim's integrators or saltation matrices. Event times are found on real parts by
+/// sub-stepping and bisection, then refined by one Newton step in dual arithmetic
+/// (implicit-function derivative of the event time).
+pub fn dual_simulate(sys: &PwaHybrid, x0: &[D], knots: &[f64], values: &[D], tf: f64) -> DualRun {
+    let p = sys.p();
     let mut mode = 0;
     let mut x = x0.to_vec();
     let mut t = D::from(0.0);
@@ -235,11 +210,9 @@ pub fn dual_simulate(spec: &PwaSpec, x0: &[D], knots: &[f64], values: &[D], tf: 
             tf
         };
         let h = s1 - t.re;
-        let n = spec.dims[mode];
+        let n = sys.modes()[mode].n();
         let nsub = 64;
-        let guards: Vec<usize> = (0..spec.guards.len())
-            .filter(|&g| spec.guards[g].from == mode)
-            .collect();
+        let guards = sys.guards(mode);
         let ur = re(&u);
         let xr = re(&x);
         let mut found: Option<(usize, f64)> = None;
@@ -247,18 +220,18 @@ pub fn dual_simulate(spec: &PwaSpec, x0: &[D], knots: &[f64], values: &[D], tf: 
         let mut xa = xr.clone();
         'sub: for sidx in 1..=nsub {
             let tb = h * sidx as f64 / nsub as f64;
-            let xb = flow(spec, mode, &xr, &ur, D::from(tb));
-            for &g in &guards {
-                let (ga, gb) = (gval(&spec.guards[g], &xa).re, gval(&spec.guards[g], &xb).re);
-                if ga < 0.0 && gb >= 0.0 {
+            let xb = flow(sys, mode, &xr, &ur, D::from(tb));
+            for (g, gd) in guards.iter().enumerate() {
+                let (ga, gb) = (gval(gd, &xa).re, gval(gd, &xb).re);
+                if ga >= 0.0 && gb < 0.0 {
                     let (mut lo, mut hi) = (ta, tb);
                     for _ in 0..200 {
                         let mid = 0.5 * (lo + hi);
                         if mid <= lo || mid >= hi {
                             break;
                         }
-                        let xm = flow(spec, mode, &xr, &ur, D::from(mid));
-                        if gval(&spec.guards[g], &xm).re >= 0.0 {
+                        let xm = flow(sys, mode, &xr, &ur, D::from(mid));
+                        if gval(gd, &xm).re < 0.0 {
                             hi = mid;
                         } else {
                             lo = mid;
@@ -278,43 +251,86 @@ pub fn dual_simulate(spec: &PwaSpec, x0: &[D], knots: &[f64], values: &[D], tf: 
         match found {
             Some((g, tau)) => {
                 // Newton step in dual arithmetic at the real root.
-                let gd = &spec.guards[g];
+                let gd = &guards[g];
                 let elapsed0 = D::from(tau);
-                let xe0 = flow(spec, mode, &x, &u, elapsed0);
+                let xe0 = flow(sys, mode, &x, &u, elapsed0);
                 let gv = gval(gd, &xe0);
                 let mut fx = vec![0.0; n];
-                let md = &spec.modes[mode];
+                let md = &sys.modes()[mode];
                 let xe0r: Vec<f64> = xe0.iter().map(|d| d.re).collect();
                 for i in 0..n {
-                    fx[i] = md.c[i]
-                        + (0..n).map(|j| md.a[i * n + j] * xe0r[j]).sum::<f64>()
-                        + (0..p).map(|j| md.b[i * p + j] * ur[j].re).sum::<f64>();
+                    fx[i] = md.c()[i]
+                        + (0..n).map(|j| md.a()[i * n + j] * xe0r[j]).sum::<f64>()
+                        + (0..p).map(|j| md.b()[i * p + j] * ur[j].re).sum::<f64>();
                 }
                 let gdot: f64 = gd.normal.iter().zip(&fx).map(|(a, b)| a * b).sum();
                 let elapsed = elapsed0 - gv / gdot;
-                let xe = flow(spec, mode, &x, &u, elapsed);
-                let nt = spec.dims[gd.to];
+                let xe = flow(sys, mode, &x, &u, elapsed);
+                let nt = sys.modes()[gd.target].n();
                 let mut xp = vec![D::from(0.0); nt];
                 for i in 0..nt {
-                    xp[i] = D::from(gd.shift[i]);
+                    xp[i] = D::from(gd.reset_offset[i]);
                     for j in 0..n {
-                        xp[i] += xe[j] * gd.reset[i * n + j];
+                        xp[i] += xe[j] * gd.reset_matrix[i * n + j];
                     }
                 }
                 t += elapsed;
                 events.push(t.re);
                 x = xp;
-                mode = gd.to;
+                mode = gd.target;
                 guard_count += 1;
                 assert!(guard_count < 10_000, "dual simulator: too many events");
             }
             None => {
                 // advance to the knot (a fixed time): elapsed = s1 - t (dual if t is dual)
                 let elapsed = D::from(s1) - t;
-                x = flow(spec, mode, &x, &u, elapsed);
+                x = flow(sys, mode, &x, &u, elapsed);
                 t = D::from(s1);
             }
         }
     }
     DualRun { mode, x, events }
+}
+
+/// A system with its affine modes hidden: the same vector fields, guards and resets, but
+/// `affine_mode` is `None`, so `Adjoint::gradient` takes the Runge-Kutta path on it.
+pub struct Opaque<S>(pub S);
+
+impl<S: HybridSystem> HybridSystem for Opaque<S> {
+    fn n_modes(&self) -> usize {
+        self.0.n_modes()
+    }
+    fn state_dim(&self, mode: usize) -> usize {
+        self.0.state_dim(mode)
+    }
+    fn input_dim(&self) -> usize {
+        self.0.input_dim()
+    }
+    fn vector_field(&self, mode: usize, t: f64, x: &[f64], u: &[f64], dx: &mut [f64]) {
+        self.0.vector_field(mode, t, x, u, dx)
+    }
+    fn jacobian_x(&self, mode: usize, t: f64, x: &[f64], u: &[f64], out: &mut [f64]) {
+        self.0.jacobian_x(mode, t, x, u, out)
+    }
+    fn jacobian_u(&self, mode: usize, t: f64, x: &[f64], u: &[f64], out: &mut [f64]) {
+        self.0.jacobian_u(mode, t, x, u, out)
+    }
+    fn n_guards(&self, mode: usize) -> usize {
+        self.0.n_guards(mode)
+    }
+    fn guard(&self, mode: usize, guard: usize, x: &[f64]) -> f64 {
+        self.0.guard(mode, guard, x)
+    }
+    fn guard_gradient(&self, mode: usize, guard: usize, x: &[f64], out: &mut [f64]) {
+        self.0.guard_gradient(mode, guard, x, out)
+    }
+    fn guard_target(&self, mode: usize, guard: usize) -> usize {
+        self.0.guard_target(mode, guard)
+    }
+    fn reset(&self, mode: usize, guard: usize, x: &[f64], out: &mut [f64]) {
+        self.0.reset(mode, guard, x, out)
+    }
+    fn reset_jacobian(&self, mode: usize, guard: usize, x: &[f64], out: &mut [f64]) {
+        self.0.reset_jacobian(mode, guard, x, out)
+    }
 }
