@@ -235,7 +235,7 @@ fn sim_ctx(ctx: String) -> impl FnOnce(hybrid_sim::SimError) -> HopperError {
 fn adj_ctx(ctx: String) -> impl FnOnce(hybrid_adjoint::AdjointError) -> HopperError {
     move |e| HopperError::Adjoint {
         context: ctx,
-        source: e,
+        source: Box::new(e),
     }
 }
 

@@ -31,16 +31,16 @@ pub enum HopperError {
     Adjoint {
         /// Which segment.
         context: String,
-        /// The adjoint's error.
+        /// The adjoint's error (boxed: it is large).
         #[source]
-        source: hybrid_adjoint::AdjointError,
+        source: Box<hybrid_adjoint::AdjointError>,
     },
     /// Building or checking data with pwa-core failed.
     #[error("data error: {0}")]
     Core(#[from] pwa_core::CoreError),
     /// The identification pipeline failed.
     #[error("identification failed: {0}")]
-    Ident(String),
+    Ident(#[from] pwa_ident::IdentError),
     /// No usable data (e.g. no segment starts at maximum compression).
     #[error("{0}")]
     NoData(String),

@@ -62,9 +62,7 @@ impl ReproConfig {
         self.params.validate()?;
         self.data.validate(&self.params)?;
         self.control.validate()?;
-        self.ident
-            .validate(1, 2)
-            .map_err(|e| crate::HopperError::Ident(e.to_string()))?;
+        self.ident.validate(1, 2)?;
         if self.data.seed != self.seed {
             return Err(bad(
                 "ReproConfig::data.seed",

@@ -103,10 +103,10 @@ pub fn run_identification(data: &HopperData, config: &SsConfig) -> Result<IdentO
         )));
     }
     let ds = &data.dataset;
-    let (model, report) = identify_ss(ds, config).map_err(|e| HopperError::Ident(e.to_string()))?;
+    let (model, report) = identify_ss(ds, config)?;
     if model.n_modes() != 2 {
-        return Err(HopperError::Ident(format!(
-            "the selection returned {} modes, expected 2",
+        return Err(HopperError::InvalidModel(format!(
+            "the identification returned {} modes, expected 2",
             model.n_modes()
         )));
     }
@@ -148,15 +148,14 @@ pub fn run_identification(data: &HopperData, config: &SsConfig) -> Result<IdentO
         })
         .collect();
     // Representation error of the selected candidates (their rows of the loss matrix).
-    let (cands, _, _) = ss_candidates(ds, config).map_err(|e| HopperError::Ident(e.to_string()))?;
+    let (cands, _, _) = ss_candidates(ds, config)?;
     let fits: Vec<_> = report
         .selection
         .selected
         .iter()
         .map(|&k| cands[k].fit.clone())
         .collect();
-    let loss = SsLoss::new(ds, &fits, report.window, &output_weights(ds))
-        .map_err(|e| HopperError::Ident(e.to_string()))?;
+    let loss = SsLoss::new(ds, &fits, report.window, &output_weights(ds))?;
     let mut rows = [vec![0.0; obs.len()], vec![0.0; obs.len()]];
     loss.fill_row(ground_mode, &mut rows[0]);
     loss.fill_row(aerial_mode, &mut rows[1]);

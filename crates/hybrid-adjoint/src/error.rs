@@ -27,8 +27,8 @@ pub enum AdjointError {
         /// The transversality value Dg(x-) F(x-).
         dg_f: f64,
     },
-    /// The forward simulation failed.
-    #[error("simulation failed: {0}")]
+    /// hybrid-sim failed (simulating, or building a system from parameters).
+    #[error("hybrid-sim: {0}")]
     Simulation(#[from] hybrid_sim::SimError),
     /// A matrix function of the costate failed (non-finite or overflowing data).
     #[error(transparent)]
@@ -42,11 +42,12 @@ pub enum AdjointError {
         theta: Vec<f64>,
     },
     /// The optimizer reported an error.
-    #[error("optimizer {solver}: {detail}")]
+    #[error("optimizer {solver}: {source}")]
     Optimizer {
         /// Solver name.
         solver: &'static str,
-        /// Its message.
-        detail: String,
+        /// Its error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
 }

@@ -421,12 +421,12 @@ pub fn minimize<O: Objective + ?Sized>(
                 .with_tolerance_grad(settings.grad_tol)
                 .map_err(|e| AdjointError::Optimizer {
                     solver: "argmin L-BFGS",
-                    detail: e.to_string(),
+                    source: e.into(),
                 })?
                 .with_tolerance_cost(0.0)
                 .map_err(|e| AdjointError::Optimizer {
                     solver: "argmin L-BFGS",
-                    detail: e.to_string(),
+                    source: e.into(),
                 })?;
             let res = argmin::core::Executor::new(ArgminProblem(shared.clone()), solver)
                 .configure(|s| s.param(v0).max_iters(settings.max_iters))
@@ -437,7 +437,7 @@ pub fn minimize<O: Objective + ?Sized>(
                 .run()
                 .map_err(|e| AdjointError::Optimizer {
                     solver: "argmin L-BFGS",
-                    detail: e.to_string(),
+                    source: e.into(),
                 })?;
             let st = &res.state;
             let v = argmin::core::State::get_best_param(st)
@@ -485,7 +485,7 @@ pub fn minimize<O: Objective + ?Sized>(
                 .run()
                 .map_err(|e| AdjointError::Optimizer {
                     solver: "basin L-BFGS-B",
-                    detail: e.to_string(),
+                    source: e.into(),
                 })?;
             let status = match &res.report.termination {
                 basin::Termination::Converged(_) => OptimStatus::Converged,

@@ -42,8 +42,11 @@ pub struct ConvertOptions {
 }
 
 /// Says which step of the conversion failed.
-fn sim_err(what: String) -> impl FnOnce(SimError) -> SimError {
-    move |e| SimError::InvalidModel(format!("{what}: {e}"))
+fn sim_err(step: String) -> impl FnOnce(SimError) -> SimError {
+    move |e| SimError::Convert {
+        step,
+        source: Box::new(e),
+    }
 }
 
 /// Left inverse of submodel `mode`'s output matrix (the reset into that mode needs it).
@@ -199,11 +202,18 @@ pub fn hybrid_to_discrete(
             gd,
             Array1::zeros(n),
         )
-        .map_err(|e| SimError::InvalidModel(format!("submodel {i}: {e}")))?;
+        .map_err(|source| SimError::Core {
+            context: format!("submodel {i}"),
+            source: Box::new(source),
+        })?;
         subs.push(sub);
     }
-    PwaStateSpaceModel::new(subs, partition, PartitionDomain::StateOnly)
-        .map_err(|e| SimError::InvalidModel(format!("the discretized model: {e}")))
+    PwaStateSpaceModel::new(subs, partition, PartitionDomain::StateOnly).map_err(|source| {
+        SimError::Core {
+            context: "the discretized model".into(),
+            source: Box::new(source),
+        }
+    })
 }
 
 #[cfg(test)]

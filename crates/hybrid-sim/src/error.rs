@@ -5,7 +5,7 @@
 /// Simulation failures carry the time and the mode (index) where they happened. When a simulation
 /// fails, the [`crate::Execution`] passed to a `simulate_into` call holds everything computed up to
 /// the failure.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SimError {
     /// A setting is out of its valid range.
@@ -118,4 +118,22 @@ pub enum SimError {
     /// A matrix function failed (singular matrix, no real principal logarithm, no convergence).
     #[error(transparent)]
     Dense(#[from] pwa_core::dense::DenseError),
+    /// A step of converting a model between discrete and continuous time failed.
+    #[error("{step}: {source}")]
+    Convert {
+        /// Which step (names the submodel or guard).
+        step: String,
+        /// Why.
+        #[source]
+        source: Box<SimError>,
+    },
+    /// A `pwa_core` model could not be built from a hybrid system.
+    #[error("{context}: {source}")]
+    Core {
+        /// What was being built.
+        context: String,
+        /// pwa-core's error (boxed: it is large).
+        #[source]
+        source: Box<pwa_core::CoreError>,
+    },
 }
