@@ -9,11 +9,11 @@
 
 use std::time::Instant;
 
+use hopper_model::{GROUND, HopperParams, true_system};
 use hybrid_adjoint::{
     Adjoint, BoundMap, BoxBounds, ExtremizeFinal, Gradient, Objective, OptimSettings, Solver,
     Window,
 };
-use hybrid_sim::examples::{GROUND, HopperParams, hopper};
 use hybrid_sim::{
     ExactFlow, Execution, InputSignal, Integrator, PiecewiseConstant, SimSettings, Start,
 };
@@ -29,17 +29,13 @@ pub struct Args {
     batches: usize,
 }
 
-/// Hopper in mm and mm/s (paper units): 11.2 Hz natural frequency, damping ratio 0.1,
-/// leg rest length 1 mm above the ground, restitution 1 (the paper's choice).
+/// The hopper (`hopper_model::true_system`, mm and mm/s): 11.2 Hz natural frequency, damping
+/// ratio 0.1, leg rest length 1 mm above the ground, restitution 1 (the paper's choice).
 fn params() -> HopperParams {
-    let w = 2.0 * std::f64::consts::PI * 11.2;
     HopperParams {
-        mass: 1.0,
-        stiffness: w * w,
-        damping: 2.0 * 0.1 * w,
-        gravity: 9810.0,
-        rest_length: 1.0,
-        restitution: 1.0,
+        damping_ratio: 0.1,
+        force_limit_n: 100.0,
+        ..HopperParams::default()
     }
 }
 
@@ -86,11 +82,11 @@ fn median_time<F: FnMut()>(reps: usize, batches: usize, mut f: F) -> f64 {
 /// Runs the task.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let p = params();
-    let sys = hopper(&p)?;
+    let sys = true_system(&p)?;
     // Maximum compression: ground mode, zero velocity, 8 mm below the rest length.
-    let x0 = vec![p.rest_length - 8.0, 0.0];
+    let x0 = vec![p.rest_length_mm - 8.0, 0.0];
     let (t0, tf) = (0.0, 0.1);
-    let nominal = p.mass * p.gravity * 1.5;
+    let nominal = 1.5 * p.weight_n();
     let input = PiecewiseConstant::uniform(1, t0, (tf - t0) / 20.0, vec![nominal; 20])?;
     let start = Start::new(GROUND, t0, &x0);
 
@@ -162,7 +158,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "| solver | time per optimization | iterations | evaluations | height before (mm) | height after (mm) | status |"
     );
     println!("|---|---|---|---|---|---|---|");
-    let bounds_sine = BoxBounds::uniform(20, 0.0, 3.0 * p.mass * p.gravity, BoundMap::Sine)?;
+    let bounds_sine = BoxBounds::uniform(20, 0.0, 3.0 * p.weight_n(), BoundMap::Sine)?;
     for solver in [Solver::Lbfgs, Solver::LbfgsB] {
         let s = OptimSettings {
             solver,

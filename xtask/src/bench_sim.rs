@@ -2,16 +2,18 @@
 //! hopper trajectories (Section 4 of the paper) from maximum compression with inputs piecewise
 //! constant on short pieces, each compared with the closed-form per-mode solution.
 //!
-//! Hopper: mm and mm/s, mass 1, natural frequency 11.2 Hz, damping 5, leg length (ground height)
-//! 1 mm, restitution 1. Trajectory i starts at rest at a height drawn in [-8, -3] mm (ground mode);
-//! its input on each piece is drawn in [0, 0.6 m g]. Seeded ChaCha8, so every run sees the same
+//! Hopper (`hopper_model::true_system`): mm and mm/s, mass 1 kg, natural frequency 11.2 Hz,
+//! damping 5 N s/m, leg length (ground height) 1 mm, restitution 1. Trajectory i starts at rest
+//! at a height drawn in [-8, -3] mm (ground mode); its force on each piece is drawn in
+//! [0, 0.6 m g] N. Seeded ChaCha8, so every run sees the same
 //! trajectories. Times are the best of `--repeats` passes over all trajectories, single thread:
 //! wall time, and the thread's own CPU time from `/proc/thread-self/schedstat` (Linux), which
 //! excludes time spent descheduled when the machine is shared.
 
 use std::time::Instant;
 
-use hybrid_sim::examples::{GROUND, HopperParams, hopper, hopper_reference};
+use hopper_model::reference::closed_form;
+use hopper_model::{GROUND, HopperParams, true_system};
 use hybrid_sim::{ExactFlow, Execution, Integrator, PiecewiseConstant, Rk45, SimSettings, Start};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -65,15 +67,21 @@ fn thread_cpu_seconds() -> Option<f64> {
 }
 
 /// Best wall and CPU time (seconds) of `repeats` runs of `pass`.
+/// Each timed run repeats the pass for at least 0.2 s of wall time: the thread's CPU clock in
+/// `schedstat` advances at scheduler ticks, so a run of a few ms would read 0.
 fn time_best(repeats: usize, mut pass: impl FnMut()) -> (f64, f64) {
     let (mut wall, mut cpu) = (f64::INFINITY, f64::INFINITY);
     for _ in 0..repeats {
         let c0 = thread_cpu_seconds();
         let start = Instant::now();
-        pass();
-        wall = wall.min(start.elapsed().as_secs_f64());
+        let mut count = 0u32;
+        while count == 0 || start.elapsed().as_secs_f64() < 0.2 {
+            pass();
+            count += 1;
+        }
+        wall = wall.min(start.elapsed().as_secs_f64() / count as f64);
         if let (Some(a), Some(b)) = (c0, thread_cpu_seconds()) {
-            cpu = cpu.min(b - a);
+            cpu = cpu.min((b - a) / count as f64);
         }
     }
     (wall, cpu)
@@ -130,16 +138,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.horizon_ms > 0.0 && args.piece_ms > 0.0,
         "need positive horizon and piece"
     );
-    let w = 2.0 * std::f64::consts::PI * 11.2;
+    let d = HopperParams::default();
     let p = HopperParams {
-        mass: 1.0,
-        stiffness: w * w,
-        damping: 5.0,
-        gravity: 9810.0,
-        rest_length: 1.0,
+        damping_ratio: 5.0 / (2.0 * d.omega()),
         restitution: 1.0,
+        ..d
     };
-    let sys = hopper(&p)?;
+    let sys = true_system(&p)?;
     let horizon = args.horizon_ms * 1e-3;
     let piece = args.piece_ms * 1e-3;
     let pieces = (horizon / piece).ceil() as usize;
@@ -148,11 +153,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for _ in 0..args.trajectories {
         let x0 = [rng.random_range(-8.0..-3.0), 0.0];
         let values: Vec<f64> = (0..pieces)
-            .map(|_| rng.random_range(0.0..0.6 * p.mass * p.gravity))
+            .map(|_| rng.random_range(0.0..0.6 * p.weight_n()))
             .collect();
         let knots: Vec<f64> = (0..pieces).map(|k| k as f64 * piece).collect();
-        let (ev, ref_mode, ref_final) =
-            hopper_reference(&p, GROUND, x0, 0.0, horizon, &knots, &values);
+        let (ev, ref_mode, ref_final) = closed_form(&p, GROUND, x0, 0.0, horizon, &knots, &values);
         let input = PiecewiseConstant::new(1, knots, values)?;
         cases.push(Case {
             x0,
@@ -172,7 +176,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.trajectories, args.horizon_ms, args.piece_ms
     );
     println!(
-        "reference: closed-form per-mode solutions (hybrid_sim::examples::hopper_reference); dense output {}; best of {} passes",
+        "reference: closed-form per-mode solutions (hopper_model::reference::closed_form); dense output {}; best of {} passes",
         if args.dense { "on" } else { "off" },
         args.repeats
     );

@@ -25,6 +25,7 @@ pub mod error;
 pub mod experiment;
 pub mod ident;
 pub mod model;
+pub mod reference;
 
 pub use convert::{ConvertOptions, discrete_to_hybrid, discretize_zoh, hybrid_to_discrete};
 pub use data::{DataConfig, DataStats, HopperData, NominalInput, TrialTruth, generate};

@@ -4,27 +4,17 @@ use hybrid_adjoint::{
     BoundMap, BoxBounds, ExtremizeFinal, Objective, OptimSettings, OptimStatus, Solver, Track,
     Window,
 };
-use hybrid_sim::examples::{AERIAL, HopperParams, hopper};
+mod common;
+
+use common::{HOPPER_X0, hopper_params};
+use hopper_model::{AERIAL, true_system};
 use hybrid_sim::{
     AffineMode, ExactFlow, InputSignal, Integrator, PiecewiseConstant, PwaHybrid, SimSettings,
     Start,
 };
 
-fn hopper_params() -> HopperParams {
-    let m = 1.0;
-    let w = 2.0 * std::f64::consts::PI * 11.2;
-    HopperParams {
-        mass: m,
-        stiffness: m * w * w,
-        damping: 8.0,
-        gravity: 9.81,
-        rest_length: 0.1,
-        restitution: 0.8,
-    }
-}
-
 fn hopper_model() -> PwaHybrid {
-    hopper(&hopper_params()).unwrap()
+    true_system(&hopper_params(0.8)).unwrap()
 }
 
 fn flow() -> ExactFlow {
@@ -117,7 +107,7 @@ fn extremize_final_gradient_on_hopper_matches_fd() {
     )
     .unwrap();
     let window = Window {
-        start: Start::new(AERIAL, 0.0, &[0.12, -0.5]),
+        start: Start::new(AERIAL, 0.0, &HOPPER_X0),
         t_end: 0.2,
         input: input.clone(),
     };
@@ -138,14 +128,14 @@ fn track_gradient_on_hopper_matches_fd() {
     )
     .unwrap();
     let window = Window {
-        start: Start::new(AERIAL, 0.0, &[0.12, -0.5]),
+        start: Start::new(AERIAL, 0.0, &HOPPER_X0),
         t_end: 0.2,
         input: input.clone(),
     };
     let times: Vec<f64> = (0..=40).map(|k| k as f64 * 0.005).collect();
     let reference: Vec<Vec<f64>> = times
         .iter()
-        .map(|t| vec![0.1 + 0.01 * (20.0 * t).sin(), 0.0])
+        .map(|t| vec![100.0 + 10.0 * (20.0 * t).sin(), 0.0])
         .collect();
     let prob = Track::new(hopper_model(), flow(), window, times, reference, 1e-4).unwrap();
     fd_check(&prob, input.params(), 1e-5, 1e-6);
@@ -158,7 +148,7 @@ fn tracking_recovers_the_generating_input() {
     let truth: Vec<f64> = vec![4.0, -3.0, 6.0, 1.0, -2.0, 5.0, 0.0, 3.0];
     let dt = 0.025;
     let generating = PiecewiseConstant::uniform(1, 0.0, dt, truth.clone()).unwrap();
-    let x0 = vec![0.12, -0.5];
+    let x0 = HOPPER_X0;
     let exec = flow()
         .simulate(
             &hopper_model(),
@@ -215,12 +205,12 @@ fn track_with_height_output_matches_fd() {
     )
     .unwrap();
     let window = Window {
-        start: Start::new(AERIAL, 0.0, &[0.12, -0.5]),
+        start: Start::new(AERIAL, 0.0, &HOPPER_X0),
         t_end: 0.2,
         input: input.clone(),
     };
     let times: Vec<f64> = (0..=20).map(|k| k as f64 * 0.01).collect();
-    let reference: Vec<Vec<f64>> = times.iter().map(|t| vec![0.1 + 0.02 * t]).collect();
+    let reference: Vec<Vec<f64>> = times.iter().map(|t| vec![100.0 + 20.0 * t]).collect();
     let outputs = vec![(vec![1.0, 0.0], vec![0.0]), (vec![1.0, 0.0], vec![0.0])];
     assert!(
         Track::new(
@@ -240,12 +230,12 @@ fn track_with_height_output_matches_fd() {
         .with_outputs(outputs);
     assert!(prob.is_err(), "C must match the reference length");
     let window = Window {
-        start: Start::new(AERIAL, 0.0, &[0.12, -0.5]),
+        start: Start::new(AERIAL, 0.0, &HOPPER_X0),
         t_end: 0.2,
         input: input.clone(),
     };
     let times: Vec<f64> = (0..=20).map(|k| k as f64 * 0.01).collect();
-    let two: Vec<Vec<f64>> = times.iter().map(|t| vec![0.1 + 0.02 * t, 0.0]).collect();
+    let two: Vec<Vec<f64>> = times.iter().map(|t| vec![100.0 + 20.0 * t, 0.0]).collect();
     let c2 = vec![
         (vec![1.0, 0.0, 0.0, 0.0], vec![0.0, 0.0]),
         (vec![1.0, 0.0, 0.0, 0.0], vec![0.0, 0.0]),

@@ -3,12 +3,12 @@
 
 mod common;
 
-use common::Opaque;
+use common::{HOPPER_X0, Opaque, hopper_params};
+use hopper_model::{AERIAL, true_system};
 use hybrid_adjoint::{
     Adjoint, AdjointSettings, BoxBounds, ExtremizeFinal, FinalCost, Gradient, Objective,
     OptimSettings, Solver, Window,
 };
-use hybrid_sim::examples::{AERIAL, HopperParams, hopper};
 use hybrid_sim::{
     ExactFlow, FnSystem, InputSignal, Integrator, PiecewiseConstant, Rk45, SimSettings, Start,
 };
@@ -21,16 +21,7 @@ fn tight() -> SimSettings {
 /// Runge-Kutta costate), the gradient agrees with the exact affine costate along the exact flow.
 #[test]
 fn general_costate_agrees_with_exact_affine_costate() {
-    let w = 2.0 * std::f64::consts::PI * 11.2;
-    let p = HopperParams {
-        mass: 1.0,
-        stiffness: w * w,
-        damping: 8.0,
-        gravity: 9.81,
-        rest_length: 0.1,
-        restitution: 0.7,
-    };
-    let sys = hopper(&p).unwrap();
+    let sys = true_system(&hopper_params(0.7)).unwrap();
     let input = PiecewiseConstant::uniform(
         1,
         0.0,
@@ -38,7 +29,7 @@ fn general_costate_agrees_with_exact_affine_costate() {
         (0..10).map(|k| 3.0 * (k as f64).cos()).collect(),
     )
     .unwrap();
-    let x0 = [0.12, -0.5];
+    let x0 = HOPPER_X0;
     let dphi = [1.0, 0.03];
     // The hopper with its affine modes hidden: Rk45 forward, Runge-Kutta costate backward.
     let opaque = Opaque(sys.clone());

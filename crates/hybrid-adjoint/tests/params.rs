@@ -6,7 +6,10 @@ use hybrid_adjoint::{
     Adjoint, AdjointSettings, AffineEntry, AffineParams, DiagonalQuadratic, Gradient, LinearParam,
     ParamAugmented, ParametricModel, PointCost, WithRunningCost,
 };
-use hybrid_sim::examples::{AERIAL, GROUND, HopperParams, hopper};
+mod common;
+
+use common::{HOPPER_X0, hopper_params};
+use hopper_model::{AERIAL, GROUND, HopperParams, true_system};
 use hybrid_sim::{
     AffineMode, ConstantInput, ExactFlow, InputSignal, Integrator, PiecewiseConstant, PwaHybrid,
     Rk45, SimSettings, Start,
@@ -15,18 +18,6 @@ use proptest::prelude::*;
 
 fn tight() -> SimSettings {
     SimSettings::with_tolerances(1e-12, 1e-14)
-}
-
-fn hopper_params() -> HopperParams {
-    let w = 2.0 * std::f64::consts::PI * 11.2;
-    HopperParams {
-        mass: 1.0,
-        stiffness: w * w,
-        damping: 8.0,
-        gravity: 9.81,
-        rest_length: 0.1,
-        restitution: 0.7,
-    }
 }
 
 fn hopper_input() -> PiecewiseConstant {
@@ -64,7 +55,7 @@ fn close(a: f64, b: f64, rel: f64) -> bool {
 /// hybrid-sim's exact flow of the perturbed plain system.
 #[test]
 fn hopper_system_parameters_match_fd_of_exact_flow() {
-    let base = hopper(&hopper_params()).unwrap();
+    let base = true_system(&hopper_params(0.7)).unwrap();
     let entries = vec![
         AffineEntry::A {
             mode: GROUND,
@@ -97,7 +88,7 @@ fn hopper_system_parameters_match_fd_of_exact_flow() {
     let model = AffineParams::new(base, entries).unwrap();
     let theta = model.theta0();
     let input = hopper_input();
-    let (x0, tf) = ([0.12, -0.5], 0.2);
+    let (x0, tf) = (HOPPER_X0, 0.2);
     let aug = ParamAugmented::new(model.clone());
     let exec = Rk45::new(tight())
         .unwrap()
@@ -142,7 +133,7 @@ fn hopper_system_parameters_match_fd_of_exact_flow() {
         );
     }
     for j in 0..2 {
-        let h = 1e-6;
+        let h = 1e-5 * x0[j].abs();
         let (mut a, mut b) = (x0, x0);
         a[j] += h;
         b[j] -= h;
@@ -159,14 +150,15 @@ fn hopper_system_parameters_match_fd_of_exact_flow() {
 #[test]
 fn hopper_running_cost_matches_fd() {
     let input = hopper_input();
-    let (x0, tf) = ([0.12, -0.5], 0.2);
+    let (x0, tf) = (HOPPER_X0, 0.2);
     let rho = 1e-3;
     for w in [0.0, 0.05] {
         let cost = DiagonalQuadratic {
             state_weights: vec![1.0, w],
             input_weights: vec![rho],
         };
-        let sys = WithRunningCost::quadratic(hopper(&hopper_params()).unwrap(), cost).unwrap();
+        let sys =
+            WithRunningCost::quadratic(true_system(&hopper_params(0.7)).unwrap(), cost).unwrap();
         let mut rk = Rk45::new(tight()).unwrap();
         let exec = rk
             .simulate(
@@ -222,7 +214,7 @@ fn hopper_running_cost_matches_fd() {
             );
         }
         for j in 0..2 {
-            let h = 1e-6;
+            let h = 1e-5 * x0[j].abs();
             let (mut a, mut b) = (x0, x0);
             a[j] += h;
             b[j] -= h;
@@ -278,7 +270,7 @@ proptest! {
 /// Bad entries are rejected with the entry named.
 #[test]
 fn affine_params_reject_bad_entries() {
-    let base = hopper(&hopper_params()).unwrap();
+    let base = true_system(&hopper_params(0.7)).unwrap();
     for bad in [
         AffineEntry::A {
             mode: 2,
@@ -433,51 +425,31 @@ fn nonlinear_parametric_model_matches_fd() {
     }
 }
 
-/// The hopper's physical parameters `(k, b, l, c, g)` as [`LinearParam`]s of its entries.
+/// The hopper's physical parameters `(f, zeta, l, c, g)` (natural frequency in Hz, damping
+/// ratio, leg length in mm, restitution, gravity in m/s^2) as [`LinearParam`]s of the entries
+/// of `true_system` (`A = [[0, 1], [-w^2, -2 zeta w]]`, `c = -1000 g + w^2 l` on the ground,
+/// `-1000 g` in the air, `w = 2 pi f`): coefficients are the derivatives at `p`.
 fn physical_params(p: &HopperParams) -> Vec<LinearParam> {
-    let m = p.mass;
+    let (w, pi, l) = (p.omega(), std::f64::consts::PI, p.rest_length_mm);
+    let a = |mode, row, col| AffineEntry::A { mode, row, col };
+    let c = |mode, row| AffineEntry::C { mode, row };
     vec![
         LinearParam {
-            value: p.stiffness,
+            value: p.natural_frequency_hz,
             terms: vec![
-                (
-                    AffineEntry::A {
-                        mode: GROUND,
-                        row: 1,
-                        col: 0,
-                    },
-                    -1.0 / m,
-                ),
-                (
-                    AffineEntry::C {
-                        mode: GROUND,
-                        row: 1,
-                    },
-                    p.rest_length / m,
-                ),
+                (a(GROUND, 1, 0), -4.0 * pi * w),
+                (a(GROUND, 1, 1), -4.0 * pi * p.damping_ratio),
+                (c(GROUND, 1), 4.0 * pi * w * l),
             ],
         },
         LinearParam {
-            value: p.damping,
-            terms: vec![(
-                AffineEntry::A {
-                    mode: GROUND,
-                    row: 1,
-                    col: 1,
-                },
-                -1.0 / m,
-            )],
+            value: p.damping_ratio,
+            terms: vec![(a(GROUND, 1, 1), -2.0 * w)],
         },
         LinearParam {
-            value: p.rest_length,
+            value: l,
             terms: vec![
-                (
-                    AffineEntry::C {
-                        mode: GROUND,
-                        row: 1,
-                    },
-                    p.stiffness / m,
-                ),
+                (c(GROUND, 1), w * w),
                 (
                     AffineEntry::GuardOffset {
                         mode: AERIAL,
@@ -508,39 +480,36 @@ fn physical_params(p: &HopperParams) -> Vec<LinearParam> {
         },
         LinearParam {
             value: p.gravity,
-            terms: vec![
-                (
-                    AffineEntry::C {
-                        mode: AERIAL,
-                        row: 1,
-                    },
-                    -1.0,
-                ),
-                (
-                    AffineEntry::C {
-                        mode: GROUND,
-                        row: 1,
-                    },
-                    -1.0,
-                ),
-            ],
+            terms: vec![(c(AERIAL, 1), -1000.0), (c(GROUND, 1), -1000.0)],
         },
     ]
 }
 
-/// Hopper physical parameters through [`AffineParams::linear`]: `theta = (stiffness k,
-/// damping b, rest length l, restitution c, gravity g)`, each entering `A`, `c`, the guard
-/// offsets and the touchdown reset as in `hybrid_sim::examples::hopper`. d(final height)/dtheta
-/// vs central differences of the exact flow of `hopper(params +- h)` (an independent build of
-/// the perturbed system).
+/// The hopper at physical parameters `theta = (f, zeta, l, c, g)`.
+fn hopper_at(p: &HopperParams, th: &[f64]) -> PwaHybrid {
+    let q = HopperParams {
+        natural_frequency_hz: th[0],
+        damping_ratio: th[1],
+        rest_length_mm: th[2],
+        restitution: th[3],
+        gravity: th[4],
+        ..p.clone()
+    };
+    true_system(&q).unwrap()
+}
+
+/// Hopper physical parameters through [`AffineParams::linear`]: `theta = (f, zeta, l, c, g)`,
+/// each entering `A`, `c`, the guard offsets and the touchdown reset of `true_system`.
+/// d(final height)/dtheta vs central differences of the exact flow of `true_system(params +-
+/// h)` (an independent build of the perturbed system).
 #[test]
 fn hopper_physical_parameters_match_fd_of_perturbed_hopper() {
-    let p = hopper_params();
+    let p = hopper_params(0.7);
     let params = physical_params(&p);
-    let model = AffineParams::linear(hopper(&p).unwrap(), params).unwrap();
+    let model = AffineParams::linear(true_system(&p).unwrap(), params).unwrap();
     let theta = model.theta0();
     let input = hopper_input();
-    let (x0, tf) = ([0.12, -0.5], 0.2);
+    let (x0, tf) = (HOPPER_X0, 0.2);
     let aug = ParamAugmented::new(model);
     let exec = Rk45::new(tight())
         .unwrap()
@@ -557,15 +526,7 @@ fn hopper_physical_parameters_match_fd_of_perturbed_hopper() {
         .gradient(&aug, &exec, &input, &[1.0, 0.0], &[], &mut g)
         .unwrap();
     let height = |th: &[f64]| {
-        let q = HopperParams {
-            stiffness: th[0],
-            damping: th[1],
-            rest_length: th[2],
-            restitution: th[3],
-            gravity: th[4],
-            ..p
-        };
-        let sys = hopper(&q).unwrap();
+        let sys = hopper_at(&p, th);
         let e = ExactFlow::new(SimSettings::default())
             .unwrap()
             .simulate(&sys, &input, &Start::new(AERIAL, 0.0, &x0), tf)
@@ -588,17 +549,17 @@ fn hopper_physical_parameters_match_fd_of_perturbed_hopper() {
     }
 }
 
-/// Point costs at sample times in system parameters: `J = sum_k (h(t_k) - 0.1)^2` over 21
+/// Point costs at sample times in system parameters: `J = sum_k (h(t_k) - 100)^2` (mm) over 21
 /// samples of a window with a touchdown and a lift-off (a sample on each side of them), by
 /// the augmented costate with `PointCost`s, against central differences of the exact flow of
 /// the perturbed hopper sampled by `state_at`.
 #[test]
 fn point_costs_in_system_parameters_match_fd() {
-    let p = hopper_params();
-    let model = AffineParams::linear(hopper(&p).unwrap(), physical_params(&p)).unwrap();
+    let p = hopper_params(0.7);
+    let model = AffineParams::linear(true_system(&p).unwrap(), physical_params(&p)).unwrap();
     let theta = model.theta0();
     let input = hopper_input();
-    let (x0, tf) = ([0.12, -0.5], 0.2);
+    let (x0, tf) = (HOPPER_X0, 0.2);
     let times: Vec<f64> = (0..=20).map(|k| k as f64 * 0.01).collect();
     let aug = ParamAugmented::new(model);
     let xa = aug.initial_state(&x0, &theta).unwrap();
@@ -613,7 +574,7 @@ fn point_costs_in_system_parameters_match_fd() {
             let (_, x) = exec.state_at(t).unwrap();
             PointCost {
                 t,
-                dl_dx: vec![2.0 * (x[0] - 0.1), 0.0],
+                dl_dx: vec![2.0 * (x[0] - 100.0), 0.0],
                 dl_du: vec![],
             }
         })
@@ -623,18 +584,10 @@ fn point_costs_in_system_parameters_match_fd() {
         .gradient(&aug, &exec, &input, &[0.0, 0.0], &points, &mut g)
         .unwrap();
     let cost = |th: &[f64]| {
-        let q = HopperParams {
-            stiffness: th[0],
-            damping: th[1],
-            rest_length: th[2],
-            restitution: th[3],
-            gravity: th[4],
-            ..p
-        };
         let e = ExactFlow::new(SimSettings::default())
             .unwrap()
             .simulate(
-                &hopper(&q).unwrap(),
+                &hopper_at(&p, th),
                 &input,
                 &Start::new(AERIAL, 0.0, &x0),
                 tf,
@@ -643,7 +596,7 @@ fn point_costs_in_system_parameters_match_fd() {
         assert_eq!(e.events.len(), exec.events.len());
         times
             .iter()
-            .map(|&t| (e.state_at(t).unwrap().1[0] - 0.1).powi(2))
+            .map(|&t| (e.state_at(t).unwrap().1[0] - 100.0).powi(2))
             .sum::<f64>()
     };
     for k in 0..theta.len() {

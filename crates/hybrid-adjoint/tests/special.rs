@@ -3,7 +3,10 @@
 //! regressions of defects found from outside.
 
 use hybrid_adjoint::{Adjoint, AdjointError, AdjointSettings, Gradient};
-use hybrid_sim::examples::{AERIAL, HopperParams, hopper};
+mod common;
+
+use common::{HOPPER_X0, hopper_params};
+use hopper_model::{AERIAL, HopperParams, true_system};
 use hybrid_sim::{
     AffineMode, CubicSpline, Event, ExactFlow, Execution, HyperplaneGuard, InputSignal, Integrator,
     PiecewiseConstant, PiecewiseLinear, PwaHybrid, SimSettings, Start,
@@ -11,19 +14,11 @@ use hybrid_sim::{
 use proptest::prelude::*;
 
 fn params() -> HopperParams {
-    let w = 2.0 * std::f64::consts::PI * 11.2;
-    HopperParams {
-        mass: 1.0,
-        stiffness: w * w,
-        damping: 8.0,
-        gravity: 9.81,
-        rest_length: 0.1,
-        restitution: 0.7,
-    }
+    hopper_params(0.7)
 }
 
 fn model() -> PwaHybrid {
-    hopper(&params()).unwrap()
+    true_system(&params()).unwrap()
 }
 
 fn run(sys: &PwaHybrid, input: &dyn InputSignal, mode: usize, x0: &[f64], tf: f64) -> Execution {
@@ -262,7 +257,7 @@ fn assert_close(a: &[f64], b: &[f64], tol: f64, what: &str) {
 #[test]
 fn smooth_inputs_through_transitions() {
     let m = model();
-    let x0 = [0.12, -0.5];
+    let x0 = HOPPER_X0;
     let w = [1.0, 0.01];
     let knots: Vec<f64> = (0..6).map(|k| k as f64 * 0.04).collect();
     let vals: Vec<f64> = (0..6).map(|k| 3.0 * (k as f64).sin()).collect();
@@ -291,7 +286,7 @@ fn smooth_inputs_through_transitions() {
 #[test]
 fn transition_in_the_last_step() {
     let m = model();
-    let x0 = [0.12, -0.5];
+    let x0 = HOPPER_X0;
     let w = [1.0, 0.05];
     let input = PiecewiseConstant::uniform(1, 0.0, 0.01, vec![1.0; 10]).unwrap();
     let (_, tr) = grad(&m, &input, &x0, 0.5, &w);
@@ -325,9 +320,9 @@ fn event_exactly_on_an_input_knot() {
     let p = params();
     let m = model();
     let tk = 0.05;
-    let (u0, v0) = (2.0, -0.3);
-    let a = u0 / p.mass - p.gravity;
-    let h0 = p.rest_length - v0 * tk - 0.5 * a * tk * tk;
+    let (u0, v0) = (2.0, -300.0);
+    let a = p.input_gain() * u0 - 1000.0 * p.gravity;
+    let h0 = p.rest_length_mm - v0 * tk - 0.5 * a * tk * tk;
     let x0 = [h0, v0];
     let w = [1.0, 0.02];
     let pc = PiecewiseConstant::new(1, vec![0.0, tk, 0.1], vec![u0, -4.0, 3.0]).unwrap();
@@ -381,7 +376,7 @@ fn event_exactly_on_an_input_knot() {
 fn inconsistent_data_is_reported() {
     let m = model();
     let input = PiecewiseConstant::uniform(1, 0.0, 0.05, vec![1.0; 4]).unwrap();
-    let (_, mut tr) = grad(&m, &input, &[0.12, -0.5], 0.2, &[1.0, 0.0]);
+    let (_, mut tr) = grad(&m, &input, &HOPPER_X0, 0.2, &[1.0, 0.0]);
     let mut g = Gradient::default();
     let mut adj = Adjoint::default();
     let e = adj
@@ -389,7 +384,7 @@ fn inconsistent_data_is_reported() {
         .unwrap_err();
     assert!(e.to_string().contains("final_gradient"), "{e}");
     let mut bad = tr.clone();
-    bad.events[0].mode_before = 1;
+    bad.events[0].mode_before = 1 - bad.events[0].mode_before;
     let e = adj
         .gradient(&m, &bad, &input, &[1.0, 0.0], &[], &mut g)
         .unwrap_err();

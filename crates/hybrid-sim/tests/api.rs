@@ -1,6 +1,6 @@
 //! Builder, inputs, saltation matrices, settings and failure reports.
 
-use hybrid_sim::examples::{AERIAL, GROUND, HopperParams, hopper};
+use hopper_model::{AERIAL, GROUND, HopperParams, true_system};
 use hybrid_sim::{
     AffineMode, ConstantInput, ExactFlow, FnSystem, HybridSystem, HyperplaneGuard, InputSignal,
     Integrator, PiecewiseConstant, PiecewiseLinear, PwaHybrid, Rk45, SimError, SimSettings, Start,
@@ -8,53 +8,57 @@ use hybrid_sim::{
 use ndarray::Array2;
 use pwa_core::dense::expm;
 
+/// The hopper (mm, mm/s, N; mass 1 kg, 11.2 Hz) with damping b = 5 N s/m and restitution 0.8.
 fn params() -> HopperParams {
-    let w = 2.0 * std::f64::consts::PI * 11.2;
+    let p = HopperParams::default();
     HopperParams {
-        mass: 1.0,
-        stiffness: w * w,
-        damping: 5.0,
-        gravity: 9810.0,
-        rest_length: 1.0,
+        damping_ratio: 5.0 / (2.0 * p.omega()),
         restitution: 0.8,
+        force_limit_n: 100.0,
+        ..p
     }
 }
 
-/// The hopper written with the closure builder (finite-difference Jacobians).
+fn hopper(p: &HopperParams) -> hopper_model::Result<hybrid_sim::PwaHybrid> {
+    true_system(p)
+}
+
+/// The hopper written with the closure builder (finite-difference Jacobians), modes in the
+/// same order as `true_system` (ground 0, aerial 1).
 fn hopper_closures(p: HopperParams) -> FnSystem {
-    let (m, k, b, g, l, c) = (
-        p.mass,
-        p.stiffness,
-        p.damping,
-        p.gravity,
-        p.rest_length,
+    let (w2, bm, g, l, c, gain) = (
+        p.omega().powi(2),
+        2.0 * p.damping_ratio * p.omega(),
+        1000.0 * p.gravity,
+        p.rest_length_mm,
         p.restitution,
+        p.input_gain(),
     );
     FnSystem::builder(1)
-        .mode("aerial", 2, move |_t, x, u, dx| {
-            dx[0] = x[1];
-            dx[1] = u[0] / m - g;
-        })
         .mode("ground", 2, move |_t, x, u, dx| {
             dx[0] = x[1];
-            dx[1] = (u[0] - m * g - b * x[1] - k * (x[0] - l)) / m;
+            dx[1] = gain * u[0] - g - bm * x[1] - w2 * (x[0] - l);
+        })
+        .mode("aerial", 2, move |_t, x, u, dx| {
+            dx[0] = x[1];
+            dx[1] = gain * u[0] - g;
         })
         .guard(
-            0,
-            1,
+            GROUND,
+            AERIAL,
+            move |x| l - x[0],
+            |_x, gr| gr.copy_from_slice(&[-1.0, 0.0]),
+            |x, y| y.copy_from_slice(x),
+        )
+        .guard(
+            AERIAL,
+            GROUND,
             move |x| x[0] - l,
             |_x, gr| gr.copy_from_slice(&[1.0, 0.0]),
             move |x, y| {
                 y[0] = x[0];
                 y[1] = c * x[1];
             },
-        )
-        .guard(
-            1,
-            0,
-            move |x| l - x[0],
-            |_x, gr| gr.copy_from_slice(&[-1.0, 0.0]),
-            |x, y| y.copy_from_slice(x),
         )
         .build()
         .unwrap()
@@ -64,9 +68,9 @@ fn hopper_closures(p: HopperParams) -> FnSystem {
 fn closure_system_matches_pwa_system() {
     let p = params();
     let pwa = hopper(&p).unwrap();
-    let fns = hopper_closures(p);
+    let fns = hopper_closures(p.clone());
     // Jacobians by finite differences agree with the affine data.
-    let (x, u) = ([0.3, -40.0], [500.0]);
+    let (x, u) = ([0.3, -40.0], [0.5]);
     for mode in [AERIAL, GROUND] {
         let mut ja = [0.0; 4];
         let mut jf = [0.0; 4];
@@ -89,7 +93,7 @@ fn closure_system_matches_pwa_system() {
     let mut dr = [0.0; 4];
     fns.reset_jacobian(AERIAL, 0, &x, &mut dr);
     assert!((dr[3] - p.restitution).abs() < 1e-9 && dr[1].abs() < 1e-9);
-    let input = PiecewiseLinear::new(1, vec![0.0, 0.1, 0.2], vec![2000.0, 9000.0, 4000.0]).unwrap();
+    let input = PiecewiseLinear::new(1, vec![0.0, 0.1, 0.2], vec![2.0, 9.0, 4.0]).unwrap();
     let mut rk = Rk45::new(SimSettings::with_tolerances(1e-10, 1e-12)).unwrap();
     let a = rk
         .simulate(&pwa, &input, &Start::new(GROUND, 0.0, &[-6.0, 0.0]), 0.3)
@@ -119,7 +123,7 @@ fn closure_system_matches_pwa_system() {
 fn saltation_matrices_give_the_flow_derivative() {
     let p = params();
     let sys = hopper(&p).unwrap();
-    let input = ConstantInput::new(vec![1500.0]);
+    let input = ConstantInput::new(vec![1.5]);
     let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
     let x0 = [-6.0, 10.0];
     let t_end = 0.25;
@@ -357,7 +361,7 @@ fn settings_are_validated_and_strict() {
 fn sampling_at_200_hz_reports_modes() {
     let p = params();
     let sys = hopper(&p).unwrap();
-    let input = ConstantInput::new(vec![3000.0]);
+    let input = ConstantInput::new(vec![3.0]);
     let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
     let exec = ex
         .simulate(&sys, &input, &Start::new(GROUND, 0.0, &[-6.0, 0.0]), 0.5)
@@ -368,9 +372,9 @@ fn sampling_at_200_hz_reports_modes() {
         // Mode agrees with the domain: aerial above l, ground below.
         let h = s.x[k][0];
         if s.mode[k] == AERIAL {
-            assert!(h >= p.rest_length - 1e-9);
+            assert!(h >= p.rest_length_mm - 1e-9);
         } else {
-            assert!(h <= p.rest_length + 1e-9);
+            assert!(h <= p.rest_length_mm + 1e-9);
         }
         let (m, x) = exec.state_at(s.t[k]).unwrap();
         assert_eq!(m, s.mode[k]);

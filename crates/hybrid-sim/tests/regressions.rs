@@ -1,6 +1,6 @@
 //! Regression tests of defects found from outside the crate.
 
-use hybrid_sim::examples::{AERIAL, HopperParams, hopper};
+use hopper_model::{AERIAL, HopperParams, true_system};
 use hybrid_sim::{
     AffineMode, ConstantInput, ExactFlow, Execution, HyperplaneGuard, Integrator, PwaHybrid, Rk45,
     SimError, SimSettings, Start,
@@ -158,24 +158,12 @@ fn near_misses_are_reported_as_grazes() {
     }
 }
 
-fn hopper_params() -> HopperParams {
-    let w = 2.0 * std::f64::consts::PI * 11.2;
-    HopperParams {
-        mass: 1.0,
-        stiffness: w * w,
-        damping: 5.0,
-        gravity: 9810.0,
-        rest_length: 1.0,
-        restitution: 0.8,
-    }
-}
-
 /// On the aerial guard (h = l) moving down: the error says the state leaves at once and gives
 /// dg/dt, instead of calling -1 the guard's value. And the tolerance of "on the guard" is
 /// relative: 1e-12 mm above the 1 mm guard is above it (the touchdown follows at once).
 #[test]
 fn on_the_guard_moving_out_is_named_and_the_tolerance_is_relative() {
-    let sys = hopper(&hopper_params()).unwrap();
+    let sys = true_system(&HopperParams::default()).unwrap();
     let input = ConstantInput::new(vec![0.0]);
     let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
     let err = ex

@@ -3,10 +3,28 @@
 //! system's affine modes (so the Runge-Kutta costate runs on it).
 #![allow(dead_code)]
 
+use hopper_model::HopperParams;
 use hybrid_sim::{AffineMode, HybridSystem, HyperplaneGuard, PwaHybrid};
 use num_dual::Dual64;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+
+/// The hopper of these tests (hopper-model's one definition; mm, mm/s, N): mass 1 kg, 11.2 Hz,
+/// damping 8 N s/m, a 100 mm leg, restitution `c`. The tests start it in the air at
+/// `(120 mm, -500 mm/s)`.
+pub fn hopper_params(c: f64) -> HopperParams {
+    let p = HopperParams::default();
+    HopperParams {
+        damping_ratio: 8.0 / (2.0 * p.omega()),
+        rest_length_mm: 100.0,
+        restitution: c,
+        force_limit_n: 100.0,
+        ..p
+    }
+}
+
+/// The hopper's initial state in the tests.
+pub const HOPPER_X0: [f64; 2] = [120.0, -500.0];
 
 /// A random system and its initial state (in mode 0 coordinates).
 pub struct RandomSystem {

@@ -1,29 +1,26 @@
-//! The hopper of Section 4 against closed-form per-mode solutions.
+//! The true hopper through both of hybrid-sim's integrators against its closed form
+//! (`hopper_model::reference`): per-mode scalar solutions, independent of the integrators.
 //!
-//! Units: mm, mm/s, s. Mass 1, stiffness k = m (2 pi 11.2 Hz)^2 (natural frequency 11.2 Hz),
-//! ground (leg touch-down) height l = 1 mm, gravity 9810 mm/s^2.
+//! Units: mm, mm/s, s, N. Mass 1 kg, natural frequency 11.2 Hz, leg (guard) height
+//! l = 1 mm, gravity 9.81 m/s^2.
 
-use hybrid_sim::examples::{AERIAL, GROUND, HopperParams, hopper, hopper_reference};
+use hopper_model::reference::closed_form;
+use hopper_model::{AERIAL, GROUND, HopperParams, true_system};
 use hybrid_sim::{
     ConstantInput, ExactFlow, Execution, Integrator, PiecewiseConstant, Rk45, SimSettings, Start,
 };
 
-const M: f64 = 1.0;
-const GRAV: f64 = 9810.0;
-const L: f64 = 1.0;
+/// The weight m g in N (mass 1 kg).
+const WEIGHT: f64 = 9.81;
 
-fn omega() -> f64 {
-    2.0 * std::f64::consts::PI * 11.2
-}
-
-fn params(damping: f64, restitution: f64) -> HopperParams {
+/// The hopper with damping `b` (N s/m, mass 1 kg) and restitution `c`.
+fn params(b: f64, c: f64) -> HopperParams {
+    let p = HopperParams::default();
     HopperParams {
-        mass: M,
-        stiffness: M * omega() * omega(),
-        damping,
-        gravity: GRAV,
-        rest_length: L,
-        restitution,
+        damping_ratio: b / (2.0 * p.omega()),
+        restitution: c,
+        force_limit_n: 100.0,
+        ..p
     }
 }
 
@@ -35,7 +32,7 @@ fn state_err(a: &[f64], b: &[f64]) -> f64 {
 }
 
 fn compare(exec: &Execution, p: &HopperParams, u: f64, x0: [f64; 2], t_end: f64) -> (f64, f64) {
-    let (events, mode, xf) = hopper_reference(p, GROUND, x0, 0.0, t_end, &[0.0], &[u]);
+    let (events, mode, xf) = closed_form(p, GROUND, x0, 0.0, t_end, &[0.0], &[u]);
     assert!(
         events.len() >= 4,
         "too few events in the reference: {}",
@@ -58,8 +55,8 @@ fn compare(exec: &Execution, p: &HopperParams, u: f64, x0: [f64; 2], t_end: f64)
 #[test]
 fn constant_input_exact_flow_and_rk_match_closed_form() {
     let p = params(5.0, 1.0);
-    let sys = hopper(&p).unwrap();
-    let u = 0.2 * M * GRAV;
+    let sys = true_system(&p).unwrap();
+    let u = 0.2 * WEIGHT;
     let x0 = [-5.0, 0.0]; // maximum compression
     let t_end = 0.6;
     let input = ConstantInput::new(vec![u]);
@@ -88,9 +85,9 @@ fn constant_input_exact_flow_and_rk_match_closed_form() {
 #[test]
 fn piecewise_constant_input_exact_flow_matches_closed_form() {
     let p = params(5.0, 0.9);
-    let sys = hopper(&p).unwrap();
+    let sys = true_system(&p).unwrap();
     let values: Vec<f64> = (0..40)
-        .map(|k| M * GRAV * (0.3 + 0.25 * ((k * 7 % 11) as f64 / 11.0)))
+        .map(|k| WEIGHT * (0.3 + 0.25 * ((k * 7 % 11) as f64 / 11.0)))
         .collect();
     let knots: Vec<f64> = (0..40).map(|k| k as f64 * 0.005).collect();
     let input = PiecewiseConstant::new(1, knots.clone(), values.clone()).unwrap();
@@ -99,7 +96,7 @@ fn piecewise_constant_input_exact_flow_matches_closed_form() {
     let exec = exact
         .simulate(&sys, &input, &Start::new(GROUND, 0.0, &x0), 0.2)
         .unwrap();
-    let (events, mode, xf) = hopper_reference(&p, GROUND, x0, 0.0, 0.2, &knots, &values);
+    let (events, mode, xf) = closed_form(&p, GROUND, x0, 0.0, 0.2, &knots, &values);
     assert!(events.len() >= 2);
     assert_eq!(exec.events.len(), events.len());
     for (e, r) in exec.events.iter().zip(&events) {
@@ -110,10 +107,11 @@ fn piecewise_constant_input_exact_flow_matches_closed_form() {
     assert!(state_err(x, &xf) < 1e-11, "final {x:?} vs {xf:?}");
 }
 
+/// Energy per unit mass (mm^2/s^2) under a constant force u.
 fn energy(p: &HopperParams, mode: usize, u: f64, x: &[f64]) -> f64 {
-    let mut e = 0.5 * p.mass * x[1] * x[1] + (p.mass * p.gravity - u) * x[0];
+    let mut e = 0.5 * x[1] * x[1] + (1000.0 * p.gravity - p.input_gain() * u) * x[0];
     if mode == GROUND {
-        e += 0.5 * p.stiffness * (x[0] - p.rest_length).powi(2);
+        e += 0.5 * p.omega().powi(2) * (x[0] - p.rest_length_mm).powi(2);
     }
     e
 }
@@ -121,8 +119,8 @@ fn energy(p: &HopperParams, mode: usize, u: f64, x: &[f64]) -> f64 {
 #[test]
 fn energy_conserved_over_100_hops_without_damping() {
     let p = params(0.0, 1.0);
-    let sys = hopper(&p).unwrap();
-    let u = 0.1 * M * GRAV;
+    let sys = true_system(&p).unwrap();
+    let u = 0.1 * WEIGHT;
     let input = ConstantInput::new(vec![u]);
     let x0 = [-5.0, 0.0];
     let e0 = energy(&p, GROUND, u, &x0);
@@ -152,12 +150,13 @@ fn energy_conserved_over_100_hops_without_damping() {
 }
 
 /// Start at maximum compression so that the leg leaves the ground with speed `v`: a flight of
-/// duration `2 v / (g - u / m)` (b = 0, constant input u).
+/// duration `2 v / (g - gain u)` (b = 0, constant input u).
 fn grazing_start(p: &HopperParams, u: f64, flight: f64) -> ([f64; 2], f64, f64) {
-    let w = (p.stiffness / p.mass).sqrt();
-    let heq = p.rest_length + (u - p.mass * p.gravity) / p.stiffness;
-    let v = 0.5 * flight * (p.gravity - u / p.mass);
-    let y = p.rest_length - heq;
+    let w = p.omega();
+    let g = 1000.0 * p.gravity;
+    let heq = p.rest_length_mm + (p.input_gain() * u - g) / (w * w);
+    let v = 0.5 * flight * (g - p.input_gain() * u);
+    let y = p.rest_length_mm - heq;
     let amp = (y * y + v * v / (w * w)).sqrt();
     // Lift-off when heq - amp cos(w t) = l.
     let t_lift = (-(y / amp)).acos() / w;
@@ -167,7 +166,7 @@ fn grazing_start(p: &HopperParams, u: f64, flight: f64) -> ([f64; 2], f64, f64) 
 #[test]
 fn short_flights_are_found_by_the_exact_flow() {
     let p = params(0.0, 1.0);
-    let sys = hopper(&p).unwrap();
+    let sys = true_system(&p).unwrap();
     let u = 0.0;
     let input = ConstantInput::new(vec![u]);
     let mut exact = ExactFlow::new(SimSettings::default()).unwrap();
@@ -202,7 +201,7 @@ fn short_flights_are_found_by_the_exact_flow() {
 #[test]
 fn short_flights_with_runge_kutta() {
     let p = params(0.0, 1.0);
-    let sys = hopper(&p).unwrap();
+    let sys = true_system(&p).unwrap();
     let u = 0.0;
     let input = ConstantInput::new(vec![u]);
     for rtol in [1e-6, 1e-10] {
