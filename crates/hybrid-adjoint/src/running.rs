@@ -122,19 +122,11 @@ impl<S: HybridSystem, L: RunningCost> WithRunningCost<S, L> {
     /// `z` inserted after the physical state.
     pub fn final_gradient(&self, dphi: &[f64]) -> Vec<f64> {
         let q = self.sys.n_system_params();
-        let nz = if dphi.len() >= q && self.has_params_in(dphi.len()) {
-            dphi.len() - q
-        } else {
-            dphi.len()
-        };
+        let with_params =
+            q > 0 && (0..self.sys.n_modes()).any(|m| self.sys.state_dim(m) == dphi.len());
         let mut v = dphi.to_vec();
-        v.insert(nz, 1.0);
+        v.insert(dphi.len() - if with_params { q } else { 0 }, 1.0);
         v
-    }
-
-    fn has_params_in(&self, len: usize) -> bool {
-        let q = self.sys.n_system_params();
-        q > 0 && (0..self.sys.n_modes()).any(|m| self.sys.state_dim(m) == len)
     }
 
     /// `int_{t0}^{t_f} L dt = z(t_f) - z(t0)` along an execution of this system.

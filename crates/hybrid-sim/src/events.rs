@@ -133,8 +133,8 @@ pub(crate) fn start_segment<S: HybridSystem + ?Sized>(
     Ok(())
 }
 
-/// Builds the transition record at a located crossing and checks Assumption 1. A tangency right
-/// after an accumulation of transitions (at least 3 within `zeno_window`) is reported as Zeno.
+/// Builds the transition record at a located crossing and checks Assumption 1 (a tangency right
+/// after an accumulation of transitions is reported as Zeno, see [`tangency_or_zeno`]).
 pub(crate) fn make_event<S: HybridSystem + ?Sized>(
     sys: &S,
     settings: &SimSettings,
@@ -145,19 +145,12 @@ pub(crate) fn make_event<S: HybridSystem + ?Sized>(
     t: f64,
     x_minus: &[f64],
 ) -> Result<Event, SimError> {
-    match make_event_inner(sys, settings, input, mode, guard, t, x_minus) {
-        Err(SimError::GuardTangency { .. }) if recent_events(exec, settings, t) >= 3 => {
-            Err(SimError::Zeno {
-                t,
-                events: recent_events(exec, settings, t),
-                window: settings.zeno_window,
-            })
-        }
-        other => other,
-    }
+    make_event_inner(sys, settings, input, mode, guard, t, x_minus)
+        .map_err(|e| tangency_or_zeno(exec, settings, e))
 }
 
-/// Turns a tangency met right after an accumulation of transitions into a Zeno report.
+/// Turns a tangency met right after an accumulation of transitions (at least 3 within
+/// `zeno_window`) into a Zeno report.
 pub(crate) fn tangency_or_zeno(
     exec: &Execution,
     settings: &SimSettings,

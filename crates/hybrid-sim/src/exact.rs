@@ -16,7 +16,7 @@
 
 use std::sync::Arc;
 
-use pwa_core::dense::{dot, expm_integrals_rm, mat_vec, mat_vec_add};
+use pwa_core::dense::{dot, expm_integrals_rm, mat_mul, mat_vec, mat_vec_add};
 
 use crate::events::{GuardState, illinois, is_graze, start_segment, tangency_or_zeno};
 use crate::execution::Dense;
@@ -348,15 +348,7 @@ impl ExactFlow {
         }
         let mut gb = vec![0.0; (degree + 1) * n * p];
         for (k, g) in gammas.iter().enumerate() {
-            for i in 0..n {
-                for j in 0..p {
-                    let mut s = 0.0;
-                    for l in 0..n {
-                        s += g[i * n + l] * m.b()[l * p + j];
-                    }
-                    gb[k * n * p + i * p + j] = s;
-                }
-            }
+            mat_mul(n, n, p, g, m.b(), &mut gb[k * n * p..(k + 1) * n * p]);
         }
         let mut gc = vec![0.0; n];
         mat_vec(n, n, &gammas[0], m.c(), &mut gc);

@@ -82,24 +82,28 @@ fn interval(knots: &[f64], t: f64) -> usize {
     c.saturating_sub(1)
 }
 
+/// Knots finite and strictly increasing (at least one).
 fn check_knots(knots: &[f64], name: &str) -> Result<(), SimError> {
-    if knots.is_empty() {
-        return Err(SimError::InvalidArgument(format!("{name}: no knots")));
+    let bad =
+        (0..knots.len()).find(|&i| !knots[i].is_finite() || (i > 0 && knots[i] <= knots[i - 1]));
+    match (knots.is_empty(), bad) {
+        (true, _) => Err(SimError::InvalidArgument(format!("{name}: no knots"))),
+        (false, Some(i)) => Err(SimError::InvalidArgument(format!(
+            "{name}: knots must be finite and strictly increasing (knot {i} = {})",
+            knots[i]
+        ))),
+        _ => Ok(()),
     }
-    for (i, w) in knots.windows(2).enumerate() {
-        if !(w[1] > w[0]) || !w[0].is_finite() || !w[1].is_finite() {
-            return Err(SimError::InvalidArgument(format!(
-                "{name}: knots must be finite and strictly increasing (knot {} = {}, knot {} = {})",
-                i,
-                w[0],
-                i + 1,
-                w[1]
-            )));
-        }
-    }
-    if !knots[0].is_finite() {
+}
+
+/// Knots as [`check_knots`] and `values` of `knots.len() * p` entries, `p >= 1`.
+fn check_knot_values(p: usize, knots: &[f64], values: &[f64], name: &str) -> Result<(), SimError> {
+    check_knots(knots, name)?;
+    if p == 0 || values.len() != knots.len() * p {
         return Err(SimError::InvalidArgument(format!(
-            "{name}: knot 0 is not finite"
+            "{name}: {} values for {} knots and p = {p} (need knots * p, p >= 1)",
+            values.len(),
+            knots.len()
         )));
     }
     Ok(())
@@ -120,14 +124,7 @@ pub struct PiecewiseConstant {
 impl PiecewiseConstant {
     /// From knots (strictly increasing, one per piece start) and `values` (`knots.len() * p`, knot-major).
     pub fn new(p: usize, knots: Vec<f64>, values: Vec<f64>) -> Result<Self, SimError> {
-        check_knots(&knots, "PiecewiseConstant")?;
-        if p == 0 || values.len() != knots.len() * p {
-            return Err(SimError::InvalidArgument(format!(
-                "PiecewiseConstant: {} values for {} knots and p = {p} (need knots * p, p >= 1)",
-                values.len(),
-                knots.len()
-            )));
-        }
+        check_knot_values(p, &knots, &values, "PiecewiseConstant")?;
         Ok(Self { p, knots, values })
     }
 
@@ -207,14 +204,7 @@ pub struct PiecewiseLinear {
 impl PiecewiseLinear {
     /// From knots (strictly increasing) and `values` (`knots.len() * p`, knot-major).
     pub fn new(p: usize, knots: Vec<f64>, values: Vec<f64>) -> Result<Self, SimError> {
-        check_knots(&knots, "PiecewiseLinear")?;
-        if p == 0 || values.len() != knots.len() * p {
-            return Err(SimError::InvalidArgument(format!(
-                "PiecewiseLinear: {} values for {} knots and p = {p} (need knots * p, p >= 1)",
-                values.len(),
-                knots.len()
-            )));
-        }
+        check_knot_values(p, &knots, &values, "PiecewiseLinear")?;
         Ok(Self { p, knots, values })
     }
 

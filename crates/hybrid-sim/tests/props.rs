@@ -29,6 +29,17 @@ fn two_mode_system(params: &[f64]) -> PwaHybrid {
     sys
 }
 
+/// Simulates with any integrator of `PwaHybrid` through the `Integrator` interface.
+fn run<G: Integrator<PwaHybrid>>(
+    mut integrator: G,
+    sys: &PwaHybrid,
+    input: &PiecewiseConstant,
+    start: &Start,
+    t_end: f64,
+) -> Result<Execution, hybrid_sim::SimError> {
+    integrator.simulate(sys, input, start, t_end)
+}
+
 fn check_events(sys: &PwaHybrid, exec: &Execution) -> Result<(), TestCaseError> {
     let mut last = f64::NEG_INFINITY;
     for (k, e) in exec.events.iter().enumerate() {
@@ -63,10 +74,11 @@ proptest! {
         prop_assume!(g0 > 0.05);
         let input = PiecewiseConstant::uniform(1, 0.0, 0.25, us).unwrap();
         let t_end = 3.0;
-        let mut exact = ExactFlow::new(SimSettings::default()).unwrap();
-        let ex = exact.simulate(&sys, &input, &Start::new(0, 0.0, &x0), t_end);
-        let mut rk = Rk45::new(SimSettings::with_tolerances(1e-11, 1e-13)).unwrap();
-        let rr = rk.simulate(&sys, &input, &Start::new(0, 0.0, &x0), t_end);
+        // The system is described once; both integrators run it through the one interface.
+        let start = Start::new(0, 0.0, &x0);
+        let ex = run(ExactFlow::new(SimSettings::default()).unwrap(), &sys, &input, &start, t_end);
+        let rk = Rk45::new(SimSettings::with_tolerances(1e-11, 1e-13)).unwrap();
+        let rr = run(rk, &sys, &input, &start, t_end);
         // Sliding along the line (both fields pushing into it) is Zeno for both; skip those.
         let (ex, rr) = match (ex, rr) {
             (Ok(a), Ok(b)) => (a, b),
@@ -87,8 +99,14 @@ proptest! {
         prop_assert_eq!(ex.events.len(), rr.events.len());
         for (a, b) in ex.events.iter().zip(&rr.events) {
             prop_assert!((a.t - b.t).abs() < 1e-7, "event times {} vs {}", a.t, b.t);
-            prop_assert_eq!(a.mode_after, b.mode_after);
+            prop_assert_eq!((a.mode_before, a.guard, a.mode_after), (b.mode_before, b.guard, b.mode_after));
+            for i in 0..2 {
+                prop_assert!((a.x_minus[i] - b.x_minus[i]).abs() < 1e-7 * (1.0 + a.x_minus[i].abs()));
+                prop_assert!((a.x_plus[i] - b.x_plus[i]).abs() < 1e-7 * (1.0 + a.x_plus[i].abs()));
+            }
         }
+        let modes = |e: &Execution| e.segments.iter().map(|s| s.mode).collect::<Vec<_>>();
+        prop_assert_eq!(modes(&ex), modes(&rr));
         let (ma, xa) = ex.final_state().unwrap();
         let (mb, xb) = rr.final_state().unwrap();
         prop_assert_eq!(ma, mb);
@@ -100,6 +118,7 @@ proptest! {
         let sb = rr.sample(200.0);
         prop_assert_eq!(sa.t.len(), sb.t.len());
         for k in 0..sa.t.len() {
+            prop_assert_eq!(sa.mode[k], sb.mode[k]);
             for i in 0..2 {
                 prop_assert!((sa.x[k][i] - sb.x[k][i]).abs() < 1e-6 * (1.0 + sa.x[k][i].abs()));
             }
