@@ -44,7 +44,7 @@ pub struct IdentSummary {
     pub partition_misclassification: f64,
     /// Which identified mode is the ground mode (the other is aerial).
     pub ground_mode: usize,
-    /// The learned separating line in (h [mm], hdot [mm/s]): `a_h h + a_v hdot + b = 0`, with
+    /// The learned separating line in (h in mm, hdot in mm/s): `a_h h + a_v hdot + b = 0`, with
     /// the ground side `a_h h + a_v hdot + b > 0`; in the identified state coordinates, which
     /// are the output coordinates (h, hdot) up to the refit.
     pub separating_line: [f64; 3],
