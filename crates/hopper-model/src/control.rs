@@ -15,10 +15,9 @@
 //! the improvement on the identified model is >= 0 in every segment.
 
 use hybrid_adjoint::{
-    BoundMap, BoxBounds, ExtremizeFinal, FinalCost, ForwardModel, OptimSettings, SimExact, Solver,
-    Trajectory, Window,
+    BoundMap, BoxBounds, ExtremizeFinal, FinalCost, OptimSettings, Solver, Window,
 };
-use hybrid_sim::{ExactFlow, PiecewiseConstant, PwaHybrid, SimSettings};
+use hybrid_sim::{ExactFlow, Integrator, PiecewiseConstant, PwaHybrid, SimSettings, Start};
 use ndarray::{Array1, Array2, ArrayView1};
 use pwa_core::PwaStateSpaceModel;
 use rayon::prelude::*;
@@ -130,28 +129,8 @@ pub struct IdentifiedPlant {
     left_inverses: Vec<Array2<f64>>,
 }
 
-fn pinv(c: &Array2<f64>) -> Option<Array2<f64>> {
-    // 2 x 2 (or general small) left inverse through the normal equations, n <= 2 closed form.
-    let ctc = c.t().dot(c);
-    if ctc.dim() == (2, 2) {
-        let det = ctc[[0, 0]] * ctc[[1, 1]] - ctc[[0, 1]] * ctc[[1, 0]];
-        if det.abs() <= 1e-14 * ctc.iter().fold(0.0f64, |a, v| a.max(v.abs())).powi(2) {
-            return None;
-        }
-        let inv = ndarray::array![
-            [ctc[[1, 1]] / det, -ctc[[0, 1]] / det],
-            [-ctc[[1, 0]] / det, ctc[[0, 0]] / det]
-        ];
-        Some(inv.dot(&c.t()))
-    } else if ctc.dim() == (1, 1) && ctc[[0, 0]] > 0.0 {
-        Some(c.t().mapv(|v| v / ctc[[0, 0]]))
-    } else {
-        None
-    }
-}
-
 impl IdentifiedPlant {
-    /// Converts `model` (sampled every `dt` s; n <= 2, full-column-rank C) for simulation and control.
+    /// Converts `model` (sampled every `dt` s; full-column-rank C) for simulation and control.
     pub fn new(model: &PwaStateSpaceModel, dt: f64) -> Result<Self> {
         let hybrid = discrete_to_hybrid(model, dt, &ConvertOptions::default()).map_err(|e| {
             HopperError::Sim {
@@ -164,9 +143,9 @@ impl IdentifiedPlant {
             .iter()
             .enumerate()
             .map(|(i, s)| {
-                pinv(&s.c).ok_or_else(|| {
+                pwa_core::dense::left_inverse(s.c.view()).map_err(|_| {
                     HopperError::InvalidModel(format!(
-                        "submodel {i}: C must have full column rank and n <= 2 to map outputs to states"
+                        "submodel {i}: C must have full column rank to map outputs to states"
                     ))
                 })
             })
@@ -256,13 +235,14 @@ fn sim_ctx(ctx: String) -> impl FnOnce(hybrid_sim::SimError) -> HopperError {
 fn adj_ctx(ctx: String) -> impl FnOnce(hybrid_adjoint::AdjointError) -> HopperError {
     move |e| HopperError::Adjoint {
         context: ctx,
-        source: e,
+        source: Box::new(e),
     }
 }
 
 /// Height of the true model at each sample time under held inputs `u` (one per piece).
 fn true_heights(
     sim: &mut ExactFlow,
+    sys: &PwaHybrid,
     x0: &[f64],
     u: &[f64],
     dt: f64,
@@ -271,7 +251,12 @@ fn true_heights(
 ) -> Result<Vec<[f64; 2]>> {
     let input = PiecewiseConstant::uniform(1, 0.0, dt, u.to_vec()).map_err(sim_ctx(ctx.into()))?;
     let exec = sim
-        .simulate(&input, GROUND, 0.0, x0, n_samples as f64 * dt)
+        .simulate(
+            sys,
+            &input,
+            &Start::new(GROUND, 0.0, x0),
+            n_samples as f64 * dt,
+        )
         .map_err(sim_ctx(ctx.into()))?;
     let mut out = Vec::with_capacity(n_samples + 1);
     for j in 0..=n_samples {
@@ -291,7 +276,7 @@ fn held(u: &[f64], dt: f64, ctx: &str) -> Result<PiecewiseConstant> {
 /// Outputs of the identified model at the sample times `j dt`, j = 0..=n, under held inputs.
 fn identified_outputs(
     plant: &IdentifiedPlant,
-    fwd: &SimExact,
+    sim: &mut ExactFlow,
     m0: usize,
     x0: &[f64],
     u: &[f64],
@@ -300,18 +285,24 @@ fn identified_outputs(
 ) -> Result<Vec<[f64; 2]>> {
     let n = u.len();
     let input = held(u, dt, ctx)?;
-    let times: Vec<f64> = (0..=n).map(|j| j as f64 * dt).collect();
-    let mut traj = Trajectory::default();
-    fwd.simulate(0.0, x0, m0, n as f64 * dt, &input, &times, &mut traj)
-        .map_err(adj_ctx(ctx.into()))?;
-    Ok(traj
-        .samples
-        .iter()
-        .map(|(_, m, x)| {
-            let y = plant.output(*m, x);
-            [y[0], y[1]]
+    let exec = sim
+        .simulate(
+            &plant.hybrid,
+            &input,
+            &Start::new(m0, 0.0, x0),
+            n as f64 * dt,
+        )
+        .map_err(sim_ctx(ctx.into()))?;
+    (0..=n)
+        .map(|j| {
+            let t = j as f64 * dt;
+            let (m, x) = exec
+                .state_at(t)
+                .ok_or_else(|| HopperError::NoData(format!("{ctx}: no state at t = {t}")))?;
+            let y = plant.output(m, &x);
+            Ok([y[0], y[1]])
         })
-        .collect())
+        .collect()
 }
 
 /// Runs Section 4.2: for every segment at maximum compression, prediction over
@@ -345,16 +336,16 @@ pub fn run_control(
                 let ctx = format!("segment (trial {}, sample {})", st.trial, st.sample);
                 let tt = &data.truth[st.trial];
                 let x0 = tt.states[st.sample];
-                let mut tsim = ExactFlow::new(&truth_sys, SimSettings::default())
-                    .map_err(sim_ctx(ctx.clone()))?;
-                let fwd = SimExact::new(plant.hybrid.clone(), SimSettings::default())
-                    .map_err(adj_ctx(ctx.clone()))?;
+                let mut tsim =
+                    ExactFlow::new(SimSettings::default()).map_err(sim_ctx(ctx.clone()))?;
+                let mut isim =
+                    ExactFlow::new(SimSettings::default()).map_err(sim_ctx(ctx.clone()))?;
                 let (m0, z0) = plant.state_from_output(&x0);
                 // Prediction under the nominal input.
                 let np = cfg.prediction_samples;
                 let u_pred = tt.input.zoh_values(st.sample, dt, np);
-                let yt = true_heights(&mut tsim, &x0, &u_pred, dt, np, &ctx)?;
-                let yi = identified_outputs(&plant, &fwd, m0, &z0, &u_pred, dt, &ctx)?;
+                let yt = true_heights(&mut tsim, &truth_sys, &x0, &u_pred, dt, np, &ctx)?;
+                let yi = identified_outputs(&plant, &mut isim, m0, &z0, &u_pred, dt, &ctx)?;
                 let height_error_mm = yi.iter().zip(&yt).map(|(a, b)| a[0] - b[0]).collect();
                 let velocity_error_mm_s = yi.iter().zip(&yt).map(|(a, b)| a[1] - b[1]).collect();
                 // Control.
@@ -376,14 +367,12 @@ pub fn run_control(
                     -v
                 });
                 let window = Window {
-                    t0: 0.0,
-                    tf: nc as f64 * dt,
-                    mode0: m0,
-                    x0: z0.clone(),
+                    start: Start::new(m0, 0.0, &z0),
+                    t_end: nc as f64 * dt,
                     input: held(&u_nom, dt, &ctx)?,
                 };
-                let problem =
-                    ExtremizeFinal::new(fwd, window, phi).map_err(adj_ctx(ctx.clone()))?;
+                let problem = ExtremizeFinal::new(plant.hybrid.clone(), isim, window, phi)
+                    .map_err(adj_ctx(ctx.clone()))?;
                 let bounds = BoxBounds::new(lo.clone(), hi.clone(), BoundMap::default())
                     .map_err(adj_ctx(ctx.clone()))?;
                 let settings = OptimSettings {
@@ -405,8 +394,8 @@ pub fn run_control(
                 };
                 let iterations = res.optim.iterations as usize;
                 let status = format!("{:?}", res.optim.status);
-                let nom_t = true_heights(&mut tsim, &x0, &u_nom, dt, nc, &ctx)?[nc][0];
-                let opt_t = true_heights(&mut tsim, &x0, &u_opt, dt, nc, &ctx)?[nc][0];
+                let nom_t = true_heights(&mut tsim, &truth_sys, &x0, &u_nom, dt, nc, &ctx)?[nc][0];
+                let opt_t = true_heights(&mut tsim, &truth_sys, &x0, &u_opt, dt, nc, &ctx)?[nc][0];
                 Ok(SegmentResult {
                     start: st,
                     height_error_mm,

@@ -44,7 +44,7 @@ pub struct IdentSummary {
     pub partition_misclassification: f64,
     /// Which identified mode is the ground mode (the other is aerial).
     pub ground_mode: usize,
-    /// The learned separating line in (h [mm], hdot [mm/s]): `a_h h + a_v hdot + b = 0`, with
+    /// The learned separating line in (h in mm, hdot in mm/s): `a_h h + a_v hdot + b = 0`, with
     /// the ground side `a_h h + a_v hdot + b > 0`; in the identified state coordinates, which
     /// are the output coordinates (h, hdot) up to the refit.
     pub separating_line: [f64; 3],
@@ -103,10 +103,10 @@ pub fn run_identification(data: &HopperData, config: &SsConfig) -> Result<IdentO
         )));
     }
     let ds = &data.dataset;
-    let (model, report) = identify_ss(ds, config).map_err(|e| HopperError::Ident(e.to_string()))?;
+    let (model, report) = identify_ss(ds, config)?;
     if model.n_modes() != 2 {
-        return Err(HopperError::Ident(format!(
-            "the selection returned {} modes, expected 2",
+        return Err(HopperError::InvalidModel(format!(
+            "the identification returned {} modes, expected 2",
             model.n_modes()
         )));
     }
@@ -148,15 +148,14 @@ pub fn run_identification(data: &HopperData, config: &SsConfig) -> Result<IdentO
         })
         .collect();
     // Representation error of the selected candidates (their rows of the loss matrix).
-    let (cands, _, _) = ss_candidates(ds, config).map_err(|e| HopperError::Ident(e.to_string()))?;
+    let (cands, _, _) = ss_candidates(ds, config)?;
     let fits: Vec<_> = report
         .selection
         .selected
         .iter()
         .map(|&k| cands[k].fit.clone())
         .collect();
-    let loss = SsLoss::new(ds, &fits, report.window, &output_weights(ds))
-        .map_err(|e| HopperError::Ident(e.to_string()))?;
+    let loss = SsLoss::new(ds, &fits, report.window, &output_weights(ds))?;
     let mut rows = [vec![0.0; obs.len()], vec![0.0; obs.len()]];
     loss.fill_row(ground_mode, &mut rows[0]);
     loss.fill_row(aerial_mode, &mut rows[1]);

@@ -2,7 +2,9 @@
 
 use std::sync::Arc;
 
-use crate::exact::{ModeInfo, taylor_derivatives, taylor_eval};
+use pwa_core::dense::{dot, vec_mat};
+
+use crate::taylor::{MAX_TERMS, ModeInfo, taylor_derivatives, taylor_eval};
 
 /// How a segment can be evaluated between its ends.
 #[derive(Debug, Clone)]
@@ -81,6 +83,11 @@ impl Segment {
         }
         match &self.dense {
             Dense::None => false,
+            // A segment shorter than one step (it starts a few ulps before the final time or a
+            // breakpoint, where the integrator jumps over the negligible remainder) has no dense
+            // data: its ends are at most a few ulps of time apart, so interpolate them.
+            Dense::Rk { steps } if steps.is_empty() => self.interpolate_ends(t, x),
+            Dense::Affine { knots, .. } if knots.is_empty() => self.interpolate_ends(t, x),
             Dense::Rk { steps } => {
                 let stride = 2 + 5 * n;
                 let count = steps.len() / stride;
@@ -116,9 +123,6 @@ impl Segment {
                 let p = info.mode.p();
                 let stride = 1 + n + p * (degree + 1);
                 let count = knots.len() / stride;
-                if count == 0 {
-                    return false;
-                }
                 let mut lo = 0;
                 let mut hi = count;
                 while hi - lo > 1 {
@@ -133,7 +137,7 @@ impl Segment {
                 let tau = t - k[0];
                 let x0 = &k[1..1 + n];
                 let ucoef = &k[1 + n..];
-                let mut derivs = vec![0.0; crate::exact::MAX_TERMS * n];
+                let mut derivs = vec![0.0; MAX_TERMS * n];
                 let terms = taylor_derivatives(info, x0, ucoef, *degree, tau, &mut derivs);
                 let mut xdot = vec![0.0; n];
                 taylor_eval(n, &derivs, terms, tau, x, &mut xdot);
@@ -143,6 +147,17 @@ impl Segment {
                 true
             }
         }
+    }
+}
+
+impl Segment {
+    /// Linear interpolation between the segment's ends (for segments without dense data).
+    fn interpolate_ends(&self, t: f64, x: &mut [f64]) -> bool {
+        let w = ((t - self.t_start) / (self.t_end - self.t_start)).clamp(0.0, 1.0);
+        for ((xi, a), b) in x.iter_mut().zip(&self.x_start).zip(&self.x_end) {
+            *xi = a + w * (b - a);
+        }
+        true
     }
 }
 
@@ -178,31 +193,58 @@ pub struct Event {
 impl Event {
     /// Normal speed `grad g . F(x-)` (negative for a crossing).
     pub fn normal_speed(&self) -> f64 {
-        self.guard_gradient
-            .iter()
-            .zip(&self.f_minus)
-            .map(|(a, b)| a * b)
-            .sum()
+        dot(&self.guard_gradient, &self.f_minus)
     }
 
-    /// Saltation matrix `Xi = DR + (F+ - DR F-) grad g^T / (grad g . F-)`, row-major
-    /// `len(x_plus) x len(x_minus)`: the jump of the state variation, `dx+ = Xi dx-`.
-    /// The costate jumps with its transpose: `lambda- = Xi^T lambda+`.
+    /// The costate's jump at this transition, `lambda- = lambda+ Xi` with the saltation
+    /// matrix `Xi = DR + (F+ - DR F-) grad g^T / (grad g . F-)`, without forming `Xi`:
+    /// `lambda- = lambda+ DR + [(lambda+ F+ - lambda+ DR F-) / (grad g . F-)] grad g`.
+    /// `lambda_plus` has the length of `x_plus`, `lambda_minus` of `x_minus`. Returns
+    /// `grad g . F-` (negative for a crossing; near zero is a tangency). This is the one place
+    /// where the workspace computes the jump (see docs/adjoint.md).
+    pub fn costate_jump(&self, lambda_plus: &[f64], lambda_minus: &mut [f64]) -> f64 {
+        let (nm, np) = (self.x_minus.len(), self.x_plus.len());
+        vec_mat(np, nm, lambda_plus, &self.reset_jacobian, lambda_minus);
+        let dgf = dot(&self.guard_gradient, &self.f_minus);
+        let coef = (dot(lambda_plus, &self.f_plus) - dot(&lambda_minus[..nm], &self.f_minus)) / dgf;
+        for j in 0..nm {
+            lambda_minus[j] += coef * self.guard_gradient[j];
+        }
+        dgf
+    }
+
+    /// Saltation matrix `Xi` (row-major `len(x_plus) x len(x_minus)`): the jump of the state
+    /// variation, `dx+ = Xi dx-`. Row i is the costate jump of the unit covector e_i
+    /// ([`Event::costate_jump`]), so `Xi F- = F+` and `lambda- = lambda+ Xi`.
     pub fn saltation(&self) -> Vec<f64> {
-        let n = self.x_minus.len();
-        let nt = self.x_plus.len();
-        let mut drf = vec![0.0; nt];
-        crate::matfun::matvec_rm(nt, n, &self.reset_jacobian, &self.f_minus, &mut drf);
-        let speed = self.normal_speed();
-        let mut xi = self.reset_jacobian.clone();
-        for i in 0..nt {
-            let w = (self.f_plus[i] - drf[i]) / speed;
-            for j in 0..n {
-                xi[i * n + j] += w * self.guard_gradient[j];
-            }
+        let (nm, np) = (self.x_minus.len(), self.x_plus.len());
+        let mut xi = vec![0.0; np * nm];
+        let mut e = vec![0.0; np];
+        for i in 0..np {
+            e[i] = 1.0;
+            self.costate_jump(&e, &mut xi[i * nm..(i + 1) * nm]);
+            e[i] = 0.0;
         }
         xi
     }
+}
+
+/// A near-miss of a guard: along the flow, guard `guard` of `mode` came down to `gap >= 0` at
+/// time `t` and rose again without crossing, with `gap` so small that a crossing this deep
+/// would be a tangency (`SimSettings::tangency_tol`) or within the rounding of g
+/// (`SimSettings::domain_tol`). The execution is valid, but a small perturbation of the
+/// initial state or input can add a transition there: a cost of this execution is not
+/// differentiable at it (`hybrid-adjoint` reports grazes with every gradient).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Graze {
+    /// Time of the minimum.
+    pub t: f64,
+    /// Mode.
+    pub mode: usize,
+    /// Guard index within the mode.
+    pub guard: usize,
+    /// The guard's value at the minimum (>= 0).
+    pub gap: f64,
 }
 
 /// Counters of one simulation.
@@ -226,6 +268,8 @@ pub struct Execution {
     pub segments: Vec<Segment>,
     /// Transitions in time order.
     pub events: Vec<Event>,
+    /// Near-misses of guards without a transition, in time order.
+    pub grazes: Vec<Graze>,
     /// Counters.
     pub stats: SimStats,
 }
@@ -251,6 +295,7 @@ impl Execution {
     pub fn clear(&mut self) {
         self.segments.clear();
         self.events.clear();
+        self.grazes.clear();
         self.stats = SimStats::default();
     }
 

@@ -1,60 +1,64 @@
 //! Builder, inputs, saltation matrices, settings and failure reports.
 
-use hybrid_sim::examples::{AERIAL, GROUND, HopperParams, hopper};
-use hybrid_sim::matfun::expm;
+use hopper_model::{AERIAL, GROUND, HopperParams, true_system};
 use hybrid_sim::{
     AffineMode, ConstantInput, ExactFlow, FnSystem, HybridSystem, HyperplaneGuard, InputSignal,
-    PiecewiseConstant, PiecewiseLinear, PwaHybrid, Rk45, SimError, SimSettings,
+    Integrator, PiecewiseConstant, PiecewiseLinear, PwaHybrid, Rk45, SimError, SimSettings, Start,
 };
 use ndarray::Array2;
+use pwa_core::dense::expm;
 
+/// The hopper (mm, mm/s, N; mass 1 kg, 11.2 Hz) with damping b = 5 N s/m and restitution 0.8.
 fn params() -> HopperParams {
-    let w = 2.0 * std::f64::consts::PI * 11.2;
+    let p = HopperParams::default();
     HopperParams {
-        mass: 1.0,
-        stiffness: w * w,
-        damping: 5.0,
-        gravity: 9810.0,
-        rest_length: 1.0,
+        damping_ratio: 5.0 / (2.0 * p.omega()),
         restitution: 0.8,
+        force_limit_n: 100.0,
+        ..p
     }
 }
 
-/// The hopper written with the closure builder (finite-difference Jacobians).
+fn hopper(p: &HopperParams) -> hopper_model::Result<hybrid_sim::PwaHybrid> {
+    true_system(p)
+}
+
+/// The hopper written with the closure builder (finite-difference Jacobians), modes in the
+/// same order as `true_system` (ground 0, aerial 1).
 fn hopper_closures(p: HopperParams) -> FnSystem {
-    let (m, k, b, g, l, c) = (
-        p.mass,
-        p.stiffness,
-        p.damping,
-        p.gravity,
-        p.rest_length,
+    let (w2, bm, g, l, c, gain) = (
+        p.omega().powi(2),
+        2.0 * p.damping_ratio * p.omega(),
+        1000.0 * p.gravity,
+        p.rest_length_mm,
         p.restitution,
+        p.input_gain(),
     );
     FnSystem::builder(1)
-        .mode("aerial", 2, move |_t, x, u, dx| {
-            dx[0] = x[1];
-            dx[1] = u[0] / m - g;
-        })
         .mode("ground", 2, move |_t, x, u, dx| {
             dx[0] = x[1];
-            dx[1] = (u[0] - m * g - b * x[1] - k * (x[0] - l)) / m;
+            dx[1] = gain * u[0] - g - bm * x[1] - w2 * (x[0] - l);
+        })
+        .mode("aerial", 2, move |_t, x, u, dx| {
+            dx[0] = x[1];
+            dx[1] = gain * u[0] - g;
         })
         .guard(
-            0,
-            1,
+            GROUND,
+            AERIAL,
+            move |x| l - x[0],
+            |_x, gr| gr.copy_from_slice(&[-1.0, 0.0]),
+            |x, y| y.copy_from_slice(x),
+        )
+        .guard(
+            AERIAL,
+            GROUND,
             move |x| x[0] - l,
             |_x, gr| gr.copy_from_slice(&[1.0, 0.0]),
             move |x, y| {
                 y[0] = x[0];
                 y[1] = c * x[1];
             },
-        )
-        .guard(
-            1,
-            0,
-            move |x| l - x[0],
-            |_x, gr| gr.copy_from_slice(&[-1.0, 0.0]),
-            |x, y| y.copy_from_slice(x),
         )
         .build()
         .unwrap()
@@ -64,9 +68,9 @@ fn hopper_closures(p: HopperParams) -> FnSystem {
 fn closure_system_matches_pwa_system() {
     let p = params();
     let pwa = hopper(&p).unwrap();
-    let fns = hopper_closures(p);
+    let fns = hopper_closures(p.clone());
     // Jacobians by finite differences agree with the affine data.
-    let (x, u) = ([0.3, -40.0], [500.0]);
+    let (x, u) = ([0.3, -40.0], [0.5]);
     for mode in [AERIAL, GROUND] {
         let mut ja = [0.0; 4];
         let mut jf = [0.0; 4];
@@ -89,13 +93,13 @@ fn closure_system_matches_pwa_system() {
     let mut dr = [0.0; 4];
     fns.reset_jacobian(AERIAL, 0, &x, &mut dr);
     assert!((dr[3] - p.restitution).abs() < 1e-9 && dr[1].abs() < 1e-9);
-    let input = PiecewiseLinear::new(1, vec![0.0, 0.1, 0.2], vec![2000.0, 9000.0, 4000.0]).unwrap();
+    let input = PiecewiseLinear::new(1, vec![0.0, 0.1, 0.2], vec![2.0, 9.0, 4.0]).unwrap();
     let mut rk = Rk45::new(SimSettings::with_tolerances(1e-10, 1e-12)).unwrap();
     let a = rk
-        .simulate(&pwa, &input, GROUND, 0.0, &[-6.0, 0.0], 0.3)
+        .simulate(&pwa, &input, &Start::new(GROUND, 0.0, &[-6.0, 0.0]), 0.3)
         .unwrap();
     let b = rk
-        .simulate(&fns, &input, GROUND, 0.0, &[-6.0, 0.0], 0.3)
+        .simulate(&fns, &input, &Start::new(GROUND, 0.0, &[-6.0, 0.0]), 0.3)
         .unwrap();
     assert!(a.events.len() >= 2);
     assert_eq!(a.events.len(), b.events.len());
@@ -103,8 +107,10 @@ fn closure_system_matches_pwa_system() {
         assert!((ea.t - eb.t).abs() < 1e-12);
     }
     // The exact flow handles the piecewise-linear input (degree 1) the same way.
-    let mut ex = ExactFlow::new(&pwa, SimSettings::default()).unwrap();
-    let c = ex.simulate(&input, GROUND, 0.0, &[-6.0, 0.0], 0.3).unwrap();
+    let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
+    let c = ex
+        .simulate(&pwa, &input, &Start::new(GROUND, 0.0, &[-6.0, 0.0]), 0.3)
+        .unwrap();
     assert_eq!(a.events.len(), c.events.len());
     for (ea, ec) in a.events.iter().zip(&c.events) {
         assert!((ea.t - ec.t).abs() < 1e-8, "{} vs {}", ea.t, ec.t);
@@ -117,11 +123,13 @@ fn closure_system_matches_pwa_system() {
 fn saltation_matrices_give_the_flow_derivative() {
     let p = params();
     let sys = hopper(&p).unwrap();
-    let input = ConstantInput::new(vec![1500.0]);
-    let mut ex = ExactFlow::new(&sys, SimSettings::default()).unwrap();
+    let input = ConstantInput::new(vec![1.5]);
+    let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
     let x0 = [-6.0, 10.0];
     let t_end = 0.25;
-    let exec = ex.simulate(&input, GROUND, 0.0, &x0, t_end).unwrap();
+    let exec = ex
+        .simulate(&sys, &input, &Start::new(GROUND, 0.0, &x0), t_end)
+        .unwrap();
     assert!(exec.events.len() >= 3);
     let mut phi = Array2::<f64>::eye(2);
     for (k, seg) in exec.segments.iter().enumerate() {
@@ -138,8 +146,12 @@ fn saltation_matrices_give_the_flow_derivative() {
         let mut xm = x0;
         xp[j] += h[j];
         xm[j] -= h[j];
-        let ep = ex.simulate(&input, GROUND, 0.0, &xp, t_end).unwrap();
-        let em = ex.simulate(&input, GROUND, 0.0, &xm, t_end).unwrap();
+        let ep = ex
+            .simulate(&sys, &input, &Start::new(GROUND, 0.0, &xp), t_end)
+            .unwrap();
+        let em = ex
+            .simulate(&sys, &input, &Start::new(GROUND, 0.0, &xm), t_end)
+            .unwrap();
         assert_eq!(ep.events.len(), exec.events.len());
         assert_eq!(em.events.len(), exec.events.len());
         for i in 0..2 {
@@ -211,10 +223,10 @@ fn failures_are_reported() {
     let p = params();
     let sys = hopper(&p).unwrap();
     let input = ConstantInput::new(vec![0.0]);
-    let mut ex = ExactFlow::new(&sys, SimSettings::default()).unwrap();
+    let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
     // Start in the ground mode above the leg length: outside its domain.
     let err = ex
-        .simulate(&input, GROUND, 0.0, &[2.0, 0.0], 0.1)
+        .simulate(&sys, &input, &Start::new(GROUND, 0.0, &[2.0, 0.0]), 0.1)
         .unwrap_err();
     assert!(
         matches!(
@@ -229,30 +241,34 @@ fn failures_are_reported() {
     );
     let mut rk = Rk45::new(SimSettings::default()).unwrap();
     let err = rk
-        .simulate(&sys, &input, GROUND, 0.0, &[2.0, 0.0], 0.1)
+        .simulate(&sys, &input, &Start::new(GROUND, 0.0, &[2.0, 0.0]), 0.1)
         .unwrap_err();
     assert!(matches!(err, SimError::OutsideDomain { .. }), "{err:?}");
     // Bad arguments.
     assert!(matches!(
-        ex.simulate(&input, 5, 0.0, &[0.0, 0.0], 0.1),
+        ex.simulate(&sys, &input, &Start::new(5, 0.0, &[0.0, 0.0]), 0.1),
         Err(SimError::InvalidArgument(_))
     ));
     assert!(matches!(
-        ex.simulate(&input, GROUND, 0.0, &[0.0], 0.1),
+        ex.simulate(&sys, &input, &Start::new(GROUND, 0.0, &[0.0]), 0.1),
         Err(SimError::InvalidArgument(_))
     ));
     assert!(matches!(
         ex.simulate(
+            &sys,
             &ConstantInput::new(vec![1.0, 2.0]),
-            GROUND,
-            0.0,
-            &[0.0, 0.0],
+            &Start::new(GROUND, 0.0, &[0.0, 0.0]),
             0.1
         ),
         Err(SimError::InvalidArgument(_))
     ));
     assert!(matches!(
-        ex.simulate(&input, GROUND, 0.0, &[f64::NAN, 0.0], 0.1),
+        ex.simulate(
+            &sys,
+            &input,
+            &Start::new(GROUND, 0.0, &[f64::NAN, 0.0]),
+            0.1
+        ),
         Err(SimError::InvalidArgument(_))
     ));
     // Bad model data.
@@ -286,15 +302,17 @@ fn tangency_is_reported() {
     sys.add_guard(0, HyperplaneGuard::identity_reset(vec![0.0, 1.0], 0.0, 1))
         .unwrap();
     let none = ConstantInput::new(vec![]);
-    let mut ex = ExactFlow::new(&sys, SimSettings::default()).unwrap();
-    let err = ex.simulate(&none, 0, 0.0, &[-1.0, 0.5], 2.0).unwrap_err();
+    let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
+    let err = ex
+        .simulate(&sys, &none, &Start::new(0, 0.0, &[-1.0, 0.5]), 2.0)
+        .unwrap_err();
     match err {
         SimError::GuardTangency { t, .. } => assert!((t - 1.0).abs() < 0.5, "at {t}"),
         other => panic!("expected a tangency, got {other:?}"),
     }
     // Runge-Kutta either reports it or sees no crossing (the contact is not a crossing).
     let mut rk = Rk45::new(SimSettings::with_tolerances(1e-10, 1e-12)).unwrap();
-    match rk.simulate(&sys, &none, 0, 0.0, &[-1.0, 0.5], 2.0) {
+    match rk.simulate(&sys, &none, &Start::new(0, 0.0, &[-1.0, 0.5]), 2.0) {
         Ok(exec) => assert!(exec.events.is_empty()),
         Err(e) => assert!(matches!(e, SimError::GuardTangency { .. }), "{e:?}"),
     }
@@ -343,18 +361,20 @@ fn settings_are_validated_and_strict() {
 fn sampling_at_200_hz_reports_modes() {
     let p = params();
     let sys = hopper(&p).unwrap();
-    let input = ConstantInput::new(vec![3000.0]);
-    let mut ex = ExactFlow::new(&sys, SimSettings::default()).unwrap();
-    let exec = ex.simulate(&input, GROUND, 0.0, &[-6.0, 0.0], 0.5).unwrap();
+    let input = ConstantInput::new(vec![3.0]);
+    let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
+    let exec = ex
+        .simulate(&sys, &input, &Start::new(GROUND, 0.0, &[-6.0, 0.0]), 0.5)
+        .unwrap();
     let s = exec.sample(200.0);
     assert_eq!(s.t.len(), 101);
     for k in 0..s.t.len() {
         // Mode agrees with the domain: aerial above l, ground below.
         let h = s.x[k][0];
         if s.mode[k] == AERIAL {
-            assert!(h >= p.rest_length - 1e-9);
+            assert!(h >= p.rest_length_mm - 1e-9);
         } else {
-            assert!(h <= p.rest_length + 1e-9);
+            assert!(h <= p.rest_length_mm + 1e-9);
         }
         let (m, x) = exec.state_at(s.t[k]).unwrap();
         assert_eq!(m, s.mode[k]);
@@ -388,10 +408,14 @@ fn simultaneous_events_are_deterministic() {
     sys.add_guard(0, HyperplaneGuard::identity_reset(vec![1.0, 0.0], -0.5, 1))
         .unwrap();
     let none = ConstantInput::new(vec![]);
-    let mut ex = ExactFlow::new(&sys, SimSettings::default()).unwrap();
-    let a = ex.simulate(&none, 0, 0.0, &[2.0, 0.0], 1.0).unwrap();
+    let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
+    let a = ex
+        .simulate(&sys, &none, &Start::new(0, 0.0, &[2.0, 0.0]), 1.0)
+        .unwrap();
     let mut rk = Rk45::new(SimSettings::with_tolerances(1e-10, 1e-12)).unwrap();
-    let b = rk.simulate(&sys, &none, 0, 0.0, &[2.0, 0.0], 1.0).unwrap();
+    let b = rk
+        .simulate(&sys, &none, &Start::new(0, 0.0, &[2.0, 0.0]), 1.0)
+        .unwrap();
     for e in [&a.events[0], &b.events[0]] {
         assert_eq!((e.guard, e.mode_after), (0, 2));
         assert!((e.t - (3.0f64 / 9.81).sqrt()).abs() < 1e-10);
@@ -420,10 +444,14 @@ fn modes_with_different_dimensions() {
     )
     .unwrap();
     let none = ConstantInput::new(vec![]);
-    let mut ex = ExactFlow::new(&sys, SimSettings::default()).unwrap();
-    let a = ex.simulate(&none, 0, 0.0, &[1.0, 0.0], 1.0).unwrap();
+    let mut ex = ExactFlow::new(SimSettings::default()).unwrap();
+    let a = ex
+        .simulate(&sys, &none, &Start::new(0, 0.0, &[1.0, 0.0]), 1.0)
+        .unwrap();
     let mut rk = Rk45::new(SimSettings::with_tolerances(1e-10, 1e-12)).unwrap();
-    let b = rk.simulate(&sys, &none, 0, 0.0, &[1.0, 0.0], 1.0).unwrap();
+    let b = rk
+        .simulate(&sys, &none, &Start::new(0, 0.0, &[1.0, 0.0]), 1.0)
+        .unwrap();
     for exec in [&a, &b] {
         assert_eq!(exec.events.len(), 1);
         let e = &exec.events[0];
