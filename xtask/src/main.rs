@@ -2,10 +2,12 @@
 //!
 //! - `reproduce [--quick]`: the paper's Section 4, end to end, into `target/reproduce/`.
 //! - `bench-select`, `bench-sim`, `bench-adjoint`: side-by-side benchmarks that print ratios.
+//! - `bench-ident`: identification scored on generated test splits, worst case over seeds.
 
 use clap::{Parser, Subcommand};
 
 mod bench_adjoint;
+mod bench_ident;
 mod bench_select;
 mod bench_sim;
 mod reproduce;
@@ -27,6 +29,8 @@ enum Task {
     BenchSim(bench_sim::Args),
     /// Benchmark adjoint gradients against forward simulation.
     BenchAdjoint(bench_adjoint::Args),
+    /// Score identification on generated data it was not fitted on (test splits, 5 seeds).
+    BenchIdent(bench_ident::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -35,5 +39,6 @@ fn main() -> anyhow::Result<()> {
         Task::BenchSelect(a) => bench_select::run(a),
         Task::BenchSim(a) => bench_sim::run(a),
         Task::BenchAdjoint(a) => bench_adjoint::run(a),
+        Task::BenchIdent(a) => bench_ident::run(a),
     }
 }

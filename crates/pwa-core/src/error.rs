@@ -235,6 +235,15 @@ pub enum CoreError {
         /// What is wrong with it.
         reason: String,
     },
+    /// A computation on valid input gave a degenerate result (an unobservable state, a
+    /// non-finite prediction, a failed factorization); says what and why.
+    #[error("{what}: {reason}")]
+    Degenerate {
+        /// What was being computed.
+        what: String,
+        /// Why the result is degenerate.
+        reason: String,
+    },
     /// JSON could not be parsed or does not describe a valid model.
     #[error("{}invalid model JSON: {source}", file_prefix(file))]
     Json {

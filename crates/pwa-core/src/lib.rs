@@ -39,6 +39,7 @@
 
 pub mod dataset;
 pub mod error;
+pub mod estimate;
 pub mod io;
 pub mod model;
 pub mod partition;
@@ -47,9 +48,10 @@ pub mod submodel;
 
 pub use dataset::{Dataset, Trial};
 pub use error::{CoreError, Result, TrialSource};
+pub use estimate::{StateEstimates, WindowObserver, min_window};
 pub use io::{CsvSpec, load_csv, load_csv_reader};
 pub use model::{
-    ArxSimulation, FORMAT_VERSION, OneStepPrediction, PartitionDomain, PwaModel,
+    ArxSimulation, DataColumns, FORMAT_VERSION, OneStepPrediction, PartitionDomain, PwaModel,
     PwaStateSpaceModel, PwarxModel, SsSimulation,
 };
 pub use partition::Partition;

@@ -34,6 +34,9 @@ pub struct PwarxModel {
     pub submodels: Vec<ArxSubmodel>,
     /// Partition of the regressor space R^m, one region per submodel.
     pub partition: Partition,
+    /// The data columns and sample period the model was identified from, if recorded
+    /// (files written before this field existed have none).
+    pub data: Option<DataColumns>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -44,12 +47,18 @@ struct PwarxData {
     n_outputs: usize,
     submodels: Vec<ArxSubmodel>,
     partition: Partition,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    data: Option<DataColumns>,
 }
 
 impl TryFrom<PwarxData> for PwarxModel {
     type Error = CoreError;
     fn try_from(d: PwarxData) -> Result<Self> {
-        PwarxModel::new(d.spec, d.n_inputs, d.n_outputs, d.submodels, d.partition)
+        let m = PwarxModel::new(d.spec, d.n_inputs, d.n_outputs, d.submodels, d.partition)?;
+        match d.data {
+            Some(c) => m.with_data(c),
+            None => Ok(m),
+        }
     }
 }
 
@@ -61,6 +70,67 @@ impl From<PwarxModel> for PwarxData {
             n_outputs: m.n_outputs,
             submodels: m.submodels,
             partition: m.partition,
+            data: m.data,
+        }
+    }
+}
+
+/// The data a model was identified from: its column names and sample period. Recorded in the
+/// model JSON (`"data": {...}`, optional) so that applying the model to new data of the same
+/// layout needs no repetition of them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataColumns {
+    /// Input column names, in the order of u's columns.
+    pub inputs: Vec<String>,
+    /// Output column names, in the order of y's columns.
+    pub outputs: Vec<String>,
+    /// Trial-id column, if one was used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trial: Option<String>,
+    /// Time column, if one was used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time: Option<String>,
+    /// Sample period in seconds.
+    pub dt: f64,
+}
+
+impl DataColumns {
+    /// Checks the description against a model with p inputs and q outputs: as many names as
+    /// columns, no name twice, a finite positive sample period.
+    pub fn validate(&self, n_inputs: usize, n_outputs: usize) -> Result<()> {
+        if self.inputs.len() != n_inputs {
+            return Err(CoreError::shape(
+                "data.inputs",
+                format!("{n_inputs} column names (the model's inputs)"),
+                format!("{}", self.inputs.len()),
+            ));
+        }
+        if self.outputs.len() != n_outputs {
+            return Err(CoreError::shape(
+                "data.outputs",
+                format!("{n_outputs} column names (the model's outputs)"),
+                format!("{}", self.outputs.len()),
+            ));
+        }
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return Err(CoreError::invalid(
+                "data.dt",
+                format!("the sample period must be finite and > 0, got {}", self.dt),
+            ));
+        }
+        self.csv_spec().validate()
+    }
+
+    /// The CSV spec that reads data of this layout (no mode column; the recorded `dt`).
+    pub fn csv_spec(&self) -> crate::io::CsvSpec {
+        crate::io::CsvSpec {
+            inputs: self.inputs.clone(),
+            outputs: self.outputs.clone(),
+            trial: self.trial.clone(),
+            time: self.time.clone(),
+            dt: Some(self.dt),
+            ..crate::io::CsvSpec::default()
         }
     }
 }
@@ -129,7 +199,15 @@ impl PwarxModel {
             n_outputs,
             submodels,
             partition,
+            data: None,
         })
+    }
+
+    /// The model with the description of its data recorded (checked against p and q).
+    pub fn with_data(mut self, data: DataColumns) -> Result<Self> {
+        data.validate(self.n_inputs, self.n_outputs)?;
+        self.data = Some(data);
+        Ok(self)
     }
 
     /// Number of modes s.
@@ -312,6 +390,8 @@ pub struct PwaStateSpaceModel {
     pub partition: Partition,
     /// Whether the partition classifies `[x; u]` or `x`.
     pub partition_domain: PartitionDomain,
+    /// The data columns and sample period the model was identified from, if recorded.
+    pub data: Option<DataColumns>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -320,12 +400,18 @@ struct PwaSsData {
     submodels: Vec<StateSpaceSubmodel>,
     partition: Partition,
     partition_domain: PartitionDomain,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    data: Option<DataColumns>,
 }
 
 impl TryFrom<PwaSsData> for PwaStateSpaceModel {
     type Error = CoreError;
     fn try_from(d: PwaSsData) -> Result<Self> {
-        PwaStateSpaceModel::new(d.submodels, d.partition, d.partition_domain)
+        let m = PwaStateSpaceModel::new(d.submodels, d.partition, d.partition_domain)?;
+        match d.data {
+            Some(c) => m.with_data(c),
+            None => Ok(m),
+        }
     }
 }
 
@@ -335,6 +421,7 @@ impl From<PwaStateSpaceModel> for PwaSsData {
             submodels: m.submodels,
             partition: m.partition,
             partition_domain: m.partition_domain,
+            data: m.data,
         }
     }
 }
@@ -403,7 +490,15 @@ impl PwaStateSpaceModel {
             submodels,
             partition,
             partition_domain,
+            data: None,
         })
+    }
+
+    /// The model with the description of its data recorded (checked against p and q).
+    pub fn with_data(mut self, data: DataColumns) -> Result<Self> {
+        data.validate(self.n_inputs(), self.n_outputs())?;
+        self.data = Some(data);
+        Ok(self)
     }
 
     /// Number of modes s.
@@ -655,6 +750,38 @@ impl PwaModel {
         match self {
             PwaModel::Arx(m) => &m.partition,
             PwaModel::StateSpace(m) => &m.partition,
+        }
+    }
+
+    /// The recorded description of the data the model was identified from, if any.
+    pub fn data(&self) -> Option<&DataColumns> {
+        match self {
+            PwaModel::Arx(m) => m.data.as_ref(),
+            PwaModel::StateSpace(m) => m.data.as_ref(),
+        }
+    }
+
+    /// The model with its data description recorded (checked against p and q).
+    pub fn with_data(self, data: DataColumns) -> Result<Self> {
+        Ok(match self {
+            PwaModel::Arx(m) => PwaModel::Arx(m.with_data(data)?),
+            PwaModel::StateSpace(m) => PwaModel::StateSpace(m.with_data(data)?),
+        })
+    }
+
+    /// Number of inputs p.
+    pub fn n_inputs(&self) -> usize {
+        match self {
+            PwaModel::Arx(m) => m.n_inputs,
+            PwaModel::StateSpace(m) => m.n_inputs(),
+        }
+    }
+
+    /// Number of outputs q.
+    pub fn n_outputs(&self) -> usize {
+        match self {
+            PwaModel::Arx(m) => m.n_outputs,
+            PwaModel::StateSpace(m) => m.n_outputs(),
         }
     }
 

@@ -172,6 +172,9 @@ pub struct ArxReport {
     pub modes_not_refit: Vec<usize>,
     /// Time of each stage.
     pub timings: StageTimings,
+    /// Warnings about the result (see `docs/pwarx.md`): modes with very few observations, a
+    /// partition that disagrees with the assignment, inputs not exciting enough.
+    pub warnings: Vec<String>,
 }
 
 /// Identifies a PWARX model from `data`; see the module documentation for the stages.
@@ -346,6 +349,7 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
         modes_not_refit,
         timings,
         selection,
+        warnings: Vec::new(),
     };
     Ok((PwaModel::Arx(model), report))
 }

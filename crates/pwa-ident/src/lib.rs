@@ -37,8 +37,10 @@ pub mod baseline;
 pub mod candidates;
 pub mod error;
 pub mod loss;
+pub mod score;
 pub mod ss;
 pub mod subspace;
+pub mod synth;
 
 pub use error::IdentError;
 pub use ss::{SsConfig, SsReport, identify_ss};

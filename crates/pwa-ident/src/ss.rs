@@ -23,7 +23,9 @@
 use std::time::Instant;
 
 use ndarray::{Array1, Array2, ArrayView1, ArrayView2, Axis, Slice};
-use pwa_core::{Dataset, Partition, PartitionDomain, PwaStateSpaceModel, StateSpaceSubmodel};
+use pwa_core::{
+    Dataset, Partition, PartitionDomain, PwaStateSpaceModel, StateSpaceSubmodel, WindowObserver,
+};
 use pwa_partition::SvmConfig;
 use pwa_select::{LossOracle, SelectConfig, SelectError, Selection, SolverChoice};
 use rayon::prelude::*;
@@ -231,6 +233,9 @@ pub struct SsReport {
     pub matrix_free: bool,
     /// Wall-clock seconds: candidates, loss matrix, selection, basis + refit, partition.
     pub seconds: [f64; 5],
+    /// Warnings about the result (see `docs/subspace.md`): modes with very few observations,
+    /// a partition that disagrees with the assignment, inputs not exciting enough.
+    pub warnings: Vec<String>,
 }
 
 /// The loss of state-space candidates over the observations of a dataset.
@@ -239,127 +244,22 @@ pub struct SsReport {
 pub struct SsLoss<'a> {
     trials: Vec<(ArrayView2<'a, f64>, ArrayView2<'a, f64>)>,
     observations: Vec<(usize, usize)>,
-    observers: Vec<Observer>,
+    observers: Vec<WindowObserver>,
     window: usize,
 }
 
-/// Precomputed per-candidate quantities of the state estimate (flat, row-major).
-struct Observer {
-    n: usize,
-    p: usize,
-    q: usize,
-    a: Vec<f64>,
-    b: Vec<f64>,
-    c: Vec<f64>,
-    d: Vec<f64>,
-    g: Vec<f64>,
-    h: Vec<f64>,
-    /// Per-output weights 1 / scale.
-    wy: Vec<f64>,
-    /// Weighted observability matrix over w + 1 samples, q (w + 1) x n.
-    obs: Vec<f64>,
-    /// Pseudo-inverse of its first q w rows, n x q w.
-    pinv: Vec<f64>,
-}
-
-impl Observer {
-    fn new(m: &SubspaceFit, wy: &[f64], window: usize) -> Result<Self, IdentError> {
-        let (n, p, q) = (m.a.nrows(), m.b.ncols(), m.c.nrows());
-        let rows = q * (window + 1);
-        let mut obs = Array2::<f64>::zeros((rows, n));
-        let mut cak = m.c.clone();
-        for j in 0..=window {
-            for r in 0..q {
-                for k in 0..n {
-                    obs[(j * q + r, k)] = cak[(r, k)] * wy[r];
-                }
-            }
-            cak = cak.dot(&m.a);
-        }
-        let top = to_faer(obs.slice_axis(Axis(0), Slice::from(..q * window)));
-        let eye = faer::Mat::<f64>::identity(q * window, q * window);
-        let (pinv, _) = lstsq(top.as_ref(), eye.as_ref(), 1e-12)?;
-        let flat = |a: &Array2<f64>| a.iter().copied().collect::<Vec<f64>>();
-        Ok(Self {
-            n,
-            p,
-            q,
-            a: flat(&m.a),
-            b: flat(&m.b),
-            c: flat(&m.c),
-            d: flat(&m.d),
-            g: m.g.to_vec(),
-            h: m.h.to_vec(),
-            wy: wy.to_vec(),
-            obs: flat(&obs),
-            pinv: to_ndarray(pinv.as_ref()).iter().copied().collect(),
-        })
-    }
-
-    fn scratch_len(&self, window: usize) -> usize {
-        2 * self.n + self.q * (window + 1) + self.n
-    }
-
-    /// Loss at time t of a trial and the state estimate (written to the end of scratch).
-    /// `scratch` has [`Self::scratch_len`] entries; nothing is allocated.
-    fn eval(
-        &self,
-        u: ArrayView2<'_, f64>,
-        y: ArrayView2<'_, f64>,
-        t: usize,
-        window: usize,
-        scratch: &mut [f64],
-    ) -> f64 {
-        let (n, p, q) = (self.n, self.p, self.q);
-        let (xf, rest) = scratch.split_at_mut(n);
-        let (xn, rest) = rest.split_at_mut(n);
-        let (res, xhat) = rest.split_at_mut(q * (window + 1));
-        xf.fill(0.0);
-        for j in 0..=window {
-            let ut = u.row(t + j);
-            let yt = y.row(t + j);
-            for r in 0..q {
-                let mut v = self.h[r];
-                for k in 0..n {
-                    v += self.c[r * n + k] * xf[k];
-                }
-                for k in 0..p {
-                    v += self.d[r * p + k] * ut[k];
-                }
-                res[j * q + r] = (yt[r] - v) * self.wy[r];
-            }
-            if j < window {
-                for r in 0..n {
-                    let mut v = self.g[r];
-                    for k in 0..n {
-                        v += self.a[r * n + k] * xf[k];
-                    }
-                    for k in 0..p {
-                        v += self.b[r * p + k] * ut[k];
-                    }
-                    xn[r] = v;
-                }
-                xf.copy_from_slice(xn);
-            }
-        }
-        let qw = q * window;
-        for r in 0..n {
-            let mut v = 0.0;
-            for k in 0..qw {
-                v += self.pinv[r * qw + k] * res[k];
-            }
-            xhat[r] = v;
-        }
-        let mut loss = 0.0;
-        for row in 0..q * (window + 1) {
-            let mut v = res[row];
-            for k in 0..n {
-                v -= self.obs[row * n + k] * xhat[k];
-            }
-            loss += v * v;
-        }
-        loss
-    }
+/// The observer (window least-squares state estimate, pwa-core's) of a subspace fit.
+fn observer(m: &SubspaceFit, weights: &[f64], window: usize) -> Result<WindowObserver, IdentError> {
+    Ok(WindowObserver::from_parts(
+        m.a.view(),
+        m.b.view(),
+        m.c.view(),
+        m.d.view(),
+        m.g.view(),
+        m.h.view(),
+        window,
+        weights,
+    )?)
 }
 
 impl<'a> SsLoss<'a> {
@@ -380,7 +280,7 @@ impl<'a> SsLoss<'a> {
         }
         let observers = candidates
             .iter()
-            .map(|c| Observer::new(c, weights, window))
+            .map(|c| observer(c, weights, window))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
             trials,
@@ -398,10 +298,10 @@ impl<'a> SsLoss<'a> {
     /// Fills one row (candidate k) of the loss matrix.
     pub fn fill_row(&self, k: usize, out: &mut [f64]) {
         let ob = &self.observers[k];
-        let mut scratch = vec![0.0; ob.scratch_len(self.window)];
+        let mut scratch = vec![0.0; ob.scratch_len()];
         for (o, &(tr, t)) in out.iter_mut().zip(&self.observations) {
             let (u, y) = self.trials[tr];
-            *o = ob.eval(u, y, t, self.window, &mut scratch);
+            *o = ob.eval(u, y, t, true, &mut scratch);
         }
     }
 
@@ -421,11 +321,11 @@ impl<'a> SsLoss<'a> {
     /// State estimate of candidate k at observation index `obs` (in the candidate's basis).
     fn state(&self, k: usize, obs: usize) -> Vec<f64> {
         let ob = &self.observers[k];
-        let mut scratch = vec![0.0; ob.scratch_len(self.window)];
+        let mut scratch = vec![0.0; ob.scratch_len()];
         let (tr, t) = self.observations[obs];
         let (u, y) = self.trials[tr];
-        ob.eval(u, y, t, self.window, &mut scratch);
-        scratch[scratch.len() - ob.n..].to_vec()
+        ob.eval(u, y, t, true, &mut scratch);
+        ob.state_in(&scratch).to_vec()
     }
 }
 
@@ -501,30 +401,6 @@ pub fn ss_candidates(
     Ok((cands, skipped, first))
 }
 
-/// Per-output scale: standard deviation over all samples of all trials (1 if constant).
-fn output_scales(data: &Dataset) -> Vec<f64> {
-    let q = data.n_outputs();
-    let mut sum = vec![0.0; q];
-    let mut sq = vec![0.0; q];
-    let mut cnt = 0.0;
-    for tr in data.trials() {
-        for row in tr.y().rows() {
-            for r in 0..q {
-                sum[r] += row[r];
-                sq[r] += row[r] * row[r];
-            }
-            cnt += 1.0;
-        }
-    }
-    (0..q)
-        .map(|r| {
-            let m = sum[r] / cnt;
-            let v = (sq[r] / cnt - m * m).max(0.0).sqrt();
-            if v > 1e-300 { v } else { 1.0 }
-        })
-        .collect()
-}
-
 /// A change of state coordinates x' = T x + o, applied to a submodel.
 fn transform(
     m: &SubspaceFit,
@@ -583,57 +459,7 @@ fn affine_lstsq(
     ))
 }
 
-/// Best agreement between estimated labels (None = outlier) and true labels over matchings
-/// of labels (exhaustive for up to 7 estimated modes, greedy beyond); returns the error rate.
-pub fn misclassification(est: &[Option<usize>], truth: &[usize]) -> f64 {
-    assert_eq!(est.len(), truth.len());
-    if est.is_empty() {
-        return 0.0;
-    }
-    let se = est.iter().flatten().max().map_or(0, |m| m + 1);
-    let st = truth.iter().max().map_or(0, |m| m + 1);
-    let mut counts = vec![vec![0usize; st]; se];
-    for (e, &t) in est.iter().zip(truth) {
-        if let Some(e) = e {
-            counts[*e][t] += 1;
-        }
-    }
-    let best = if se <= 7 {
-        best_matching(&counts, 0, &mut vec![false; st])
-    } else {
-        let mut used = vec![false; st];
-        let mut total = 0;
-        for row in &counts {
-            if let Some((j, &c)) = row
-                .iter()
-                .enumerate()
-                .filter(|(j, _)| !used[*j])
-                .max_by_key(|(_, c)| **c)
-            {
-                used[j] = true;
-                total += c;
-            }
-        }
-        total
-    };
-    1.0 - best as f64 / est.len() as f64
-}
-
-fn best_matching(counts: &[Vec<usize>], i: usize, used: &mut Vec<bool>) -> usize {
-    if i == counts.len() {
-        return 0;
-    }
-    // Mode i may also match no true label (when there are more estimated than true modes).
-    let mut best = best_matching(counts, i + 1, used);
-    for j in 0..used.len() {
-        if !used[j] {
-            used[j] = true;
-            best = best.max(counts[i][j] + best_matching(counts, i + 1, used));
-            used[j] = false;
-        }
-    }
-    best
-}
+pub use crate::score::misclassification;
 
 /// State-space PWA identification of `data` (see the module documentation).
 ///
@@ -665,12 +491,11 @@ pub fn identify_ss(
 
     // 2. Losses.
     let t0 = Instant::now();
-    let scales = if config.normalize_outputs {
-        output_scales(data)
+    let weights = if config.normalize_outputs {
+        pwa_core::estimate::output_weights(data)
     } else {
         vec![1.0; q]
     };
-    let weights: Vec<f64> = scales.iter().map(|s| 1.0 / s).collect();
     let fits: Vec<SubspaceFit> = cands.iter().map(|c| c.fit.clone()).collect();
     let loss = SsLoss::new(data, &fits, window, &weights)?;
     let n_obs = loss.observations().len();
@@ -744,7 +569,7 @@ pub fn identify_ss(
     }
     let observers = modes
         .iter()
-        .map(|m| Observer::new(m, &weights, window))
+        .map(|m| observer(m, &weights, window))
         .collect::<Result<Vec<_>, _>>()?;
     let mut states: Vec<Option<Vec<f64>>> = vec![None; n_obs];
     {
@@ -901,6 +726,7 @@ pub fn identify_ss(
         partition_misclassification: pmis,
         matrix_free,
         seconds,
+        warnings: Vec::new(),
     };
     Ok((model, report))
 }
@@ -1037,12 +863,12 @@ fn state_of(
     window: usize,
 ) -> Result<Vec<f64>, IdentError> {
     let q = m.c.nrows();
-    let ob = Observer::new(m, &vec![1.0; q], window)?;
-    let mut scratch = vec![0.0; ob.scratch_len(window)];
+    let ob = observer(m, &vec![1.0; q], window)?;
+    let mut scratch = vec![0.0; ob.scratch_len()];
     let (tr, t) = loss.observations[o];
     let (u, y) = loss.trials[tr];
-    ob.eval(u, y, t, window, &mut scratch);
-    Ok(scratch[scratch.len() - ob.n..].to_vec())
+    ob.eval(u, y, t, true, &mut scratch);
+    Ok(ob.state_in(&scratch).to_vec())
 }
 
 /// State of model m at observation o estimated there and propagated `steps` samples.
