@@ -62,6 +62,10 @@ pub struct Args {
     /// Also write every row as JSON to this file.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// Write, per state-space case and seed, every training observation (truth, assignment,
+    /// refit label, trim flag, partition label, residual under each mode) as CSV into DIR.
+    #[arg(long, value_name = "DIR")]
+    dump: Option<PathBuf>,
 }
 
 /// One data-set family.
@@ -293,6 +297,7 @@ fn score_ss(
     truth: &PwaStateSpaceModel,
     config: &SsConfig,
     guard: Option<f64>,
+    dump: &Option<PathBuf>,
 ) -> anyhow::Result<Row> {
     let mut row = nan_row(case, seed);
     row.samples = train.n_samples();
@@ -313,6 +318,9 @@ fn score_ss(
         .map(|&(tr, t)| train.trials()[tr].modes().expect("modes")[t])
         .collect();
     let map = matching(&report.selection.assignment, &train_truth);
+    if let Some(dir) = dump {
+        dump_observations(dir, case, seed, train, &model, truth, &report, &train_truth)?;
+    }
     let (mut eig, mut mk) = (0.0f64, 0.0f64);
     for j in 0..truth.n_modes() {
         let Some(i) = map.iter().position(|m| *m == Some(j)) else {
@@ -360,11 +368,70 @@ fn score_ss(
     Ok(row)
 }
 
+/// Writes the per-observation diagnostics of `--dump`.
+fn dump_observations(
+    dir: &std::path::Path,
+    case: &str,
+    seed: u64,
+    train: &Dataset,
+    model: &PwaStateSpaceModel,
+    true_model: &PwaStateSpaceModel,
+    report: &pwa_ident::ss::SsReport,
+    truth: &[usize],
+) -> anyhow::Result<()> {
+    use std::fmt::Write as _;
+    std::fs::create_dir_all(dir)?;
+    let w = pwa_core::estimate::output_weights(train);
+    let mut obsv = model.observers(report.window, &w)?;
+    obsv.extend(true_model.observers(report.window, &w)?);
+    let mut csv =
+        String::from("trial,t,truth,transition,assigned,label,kept,partition_label,weight");
+    for i in 0..model.n_modes() {
+        write!(csv, ",resid{i}")?;
+    }
+    for i in 0..true_model.n_modes() {
+        write!(csv, ",true_resid{i}")?;
+    }
+    for r in 0..train.n_outputs() {
+        write!(csv, ",y{r}")?;
+    }
+    csv.push('\n');
+    let opt = |v: Option<usize>| v.map_or("-".to_string(), |v| v.to_string());
+    for (o, &(tr, t)) in report.observations.iter().enumerate() {
+        let m = train.trials()[tr].modes().expect("modes");
+        let trans = t + 1 < m.len() && m[t + 1] != m[t];
+        write!(
+            csv,
+            "{tr},{t},{},{},{},{},{},{},{:.3}",
+            truth[o],
+            u8::from(trans),
+            opt(report.selection.assignment[o]),
+            opt(report.labels[o]),
+            u8::from(report.kept[o]),
+            opt(report.partition_labels[o]),
+            report.partition_weights[o]
+        )?;
+        let (u, y) = (train.trials()[tr].u(), train.trials()[tr].y());
+        for ob in &obsv {
+            let mut scratch = vec![0.0; ob.scratch_len()];
+            write!(csv, ",{:.4e}", ob.eval(u, y, t, true, &mut scratch))?;
+        }
+        for v in y.row(t) {
+            write!(csv, ",{v}")?;
+        }
+        csv.push('\n');
+    }
+    std::fs::write(dir.join(format!("{case}-{seed}.csv")), csv)?;
+    PwaModel::from(model.clone()).save_json(&dir.join(format!("{case}-{seed}.model.json")))?;
+    Ok(())
+}
+
 fn run_hopper(
     case: &Case,
     seed: u64,
     quick: bool,
     overlay_json: &Option<String>,
+    dump: &Option<PathBuf>,
 ) -> anyhow::Result<Row> {
     let Family::Hopper {
         restitution,
@@ -406,10 +473,16 @@ fn run_hopper(
         &truth,
         &config,
         Some(l),
+        dump,
     )
 }
 
-fn run_generic(case: &Case, seed: u64, overlay_json: &Option<String>) -> anyhow::Result<Row> {
+fn run_generic(
+    case: &Case,
+    seed: u64,
+    overlay_json: &Option<String>,
+    dump: &Option<PathBuf>,
+) -> anyhow::Result<Row> {
     let Family::Ss(spec) = &case.family else {
         unreachable!()
     };
@@ -422,7 +495,7 @@ fn run_generic(case: &Case, seed: u64, overlay_json: &Option<String>) -> anyhow:
     };
     let config = overlay(&base, overlay_json)?;
     score_ss(
-        &case.name, seed, &set.train, &set.test, &set.truth, &config, None,
+        &case.name, seed, &set.train, &set.test, &set.truth, &config, None, dump,
     )
 }
 
@@ -616,8 +689,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut rows = Vec::new();
         for seed in args.first_seed..args.first_seed + args.seeds {
             let r = match &case.family {
-                Family::Hopper { .. } => run_hopper(case, seed, args.quick, &args.ss_config),
-                Family::Ss(_) => run_generic(case, seed, &args.ss_config),
+                Family::Hopper { .. } => {
+                    run_hopper(case, seed, args.quick, &args.ss_config, &args.dump)
+                }
+                Family::Ss(_) => run_generic(case, seed, &args.ss_config, &args.dump),
                 Family::Arx(_) => run_arx(case, seed, &args.arx_config),
             }
             .with_context(|| format!("case {}, seed {seed}", case.name))?;

@@ -39,6 +39,7 @@ pub mod error;
 pub mod loss;
 pub mod score;
 pub mod ss;
+mod ss_refit;
 pub mod subspace;
 pub mod synth;
 

@@ -32,6 +32,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::IdentError;
+pub use crate::ss_refit::{PartitionSamples, RefitSamples};
 use crate::subspace::{
     SubspaceConfig, SubspaceFit, check_finite, identify_segment, lstsq, min_segment_len, to_faer,
     to_ndarray,
@@ -62,6 +63,34 @@ pub struct SsConfig {
     pub normalize_outputs: bool,
     /// Refit every selected mode on its assigned observations (default `true`).
     pub refit: bool,
+    /// Which observations the refit uses (default [`RefitSamples::Trimmed`]).
+    pub refit_samples: RefitSamples,
+    /// Observations whose residual under their mode exceeds this many times the mode's median
+    /// residual are trimmed from the refit and relabelled for the partition (default 10; > 1).
+    pub trim_factor: f64,
+    /// Trimmed-refit iterations (residuals re-decided after each refit; default 3; >= 1).
+    pub refit_iterations: usize,
+    /// Before every refit after the first, reassign the observations (outliers excepted) with
+    /// the refitted modes (default `true`): per trial, the mode sequence of least total loss
+    /// plus `switch_penalty` median losses per switch (eq. 9 when the penalty is 0).
+    pub reassign: bool,
+    /// Cost of a mode switch between consecutive observations in the reassignment, in median
+    /// losses (default 10; >= 0). Near a boundary where the modes' dynamics nearly agree,
+    /// eq. 9 decides each observation by noise; a switch penalty lets the evidence of the
+    /// neighbouring observations decide.
+    pub switch_penalty: f64,
+
+    /// Which observations the partition learns from (default [`PartitionSamples::Bracketed`]).
+    pub partition_samples: PartitionSamples,
+    /// Weigh each observation's hinge loss in the partition's SVM by the confidence of its
+    /// label: `min(1, (L_next - L_label) / (confidence_scale * median))`, where `L_next` is the
+    /// loss of the next-best mode and `median` the label's median loss (default `true`). Near
+    /// a boundary where the modes' dynamics nearly agree, eq. 9 labels are decided by noise;
+    /// they then barely pull on the separating surface.
+    pub confidence_weights: bool,
+    /// The loss margin, in median losses of the mode, that gives an observation full weight
+    /// (default 4; > 0).
+    pub confidence_scale: f64,
     /// Solver of the selection (default `Auto`).
     pub solver: SolverChoice,
     /// Relative gap requested from the selection (default `1e-6`).
@@ -88,6 +117,14 @@ impl Default for SsConfig {
             partition_domain: PartitionDomain::StateInput,
             normalize_outputs: true,
             refit: true,
+            refit_samples: RefitSamples::Trimmed,
+            trim_factor: 10.0,
+            refit_iterations: 3,
+            reassign: true,
+            switch_penalty: 10.0,
+            partition_samples: PartitionSamples::Bracketed,
+            confidence_weights: true,
+            confidence_scale: 4.0,
             solver: SolverChoice::Auto,
             gap_tolerance: 1e-6,
             dense_loss_limit: 64_000_000,
@@ -157,6 +194,27 @@ impl SsConfig {
         if self.dense_loss_limit == 0 {
             return bad("dense_loss_limit", "must be at least 1".into());
         }
+        if !(self.trim_factor.is_finite() && self.trim_factor > 1.0) {
+            return bad(
+                "trim_factor",
+                format!("must be finite and > 1, got {}", self.trim_factor),
+            );
+        }
+        if !(self.confidence_scale.is_finite() && self.confidence_scale > 0.0) {
+            return bad(
+                "confidence_scale",
+                format!("must be finite and > 0, got {}", self.confidence_scale),
+            );
+        }
+        if !(self.switch_penalty.is_finite() && self.switch_penalty >= 0.0) {
+            return bad(
+                "switch_penalty",
+                format!("must be finite and >= 0, got {}", self.switch_penalty),
+            );
+        }
+        if self.refit_iterations == 0 {
+            return bad("refit_iterations", "must be at least 1".into());
+        }
         self.svm.validate()?;
         Ok(Checked { n, p, q, window })
     }
@@ -220,8 +278,19 @@ pub struct SsReport {
     pub refitted: Vec<bool>,
     /// Per mode: eigenvalues (re, im) of the selected candidate's A, before the refit.
     pub candidate_eigenvalues: Vec<Vec<(f64, f64)>>,
-    /// Per observation: the estimated state in the common basis (None for outliers).
+    /// Per observation: the estimated state in the common basis (None for outliers), under the
+    /// final models and the partition's label (the assigned mode if the partition did not
+    /// learn from the observation).
     pub states: Vec<Option<Vec<f64>>>,
+    /// Per observation: its mode after the refit (eq. 9 with the refitted modes when
+    /// `reassign` is on, else the selection's assignment; None for outliers).
+    pub labels: Vec<Option<usize>>,
+    /// Per observation: kept by the refit's residual trim (false for outliers).
+    pub kept: Vec<bool>,
+    /// Per observation: the label the partition learned it with (None: not learned from).
+    pub partition_labels: Vec<Option<usize>>,
+    /// Per observation: the weight of its hinge loss in the partition's SVM.
+    pub partition_weights: Vec<f64>,
     /// Share of assigned observations the partition puts in another region.
     pub partition_training_misclassification: f64,
     /// Share of observations whose assigned mode differs from the ground truth, under the
@@ -249,7 +318,11 @@ pub struct SsLoss<'a> {
 }
 
 /// The observer (window least-squares state estimate, pwa-core's) of a subspace fit.
-fn observer(m: &SubspaceFit, weights: &[f64], window: usize) -> Result<WindowObserver, IdentError> {
+pub(crate) fn observer(
+    m: &SubspaceFit,
+    weights: &[f64],
+    window: usize,
+) -> Result<WindowObserver, IdentError> {
     Ok(WindowObserver::from_parts(
         m.a.view(),
         m.b.view(),
@@ -316,16 +389,6 @@ impl<'a> SsLoss<'a> {
             .enumerate()
             .for_each(|(k, row)| self.fill_row(k, row));
         m
-    }
-
-    /// State estimate of candidate k at observation index `obs` (in the candidate's basis).
-    fn state(&self, k: usize, obs: usize) -> Vec<f64> {
-        let ob = &self.observers[k];
-        let mut scratch = vec![0.0; ob.scratch_len()];
-        let (tr, t) = self.observations[obs];
-        let (u, y) = self.trials[tr];
-        ob.eval(u, y, t, true, &mut scratch);
-        ob.state_in(&scratch).to_vec()
     }
 }
 
@@ -438,7 +501,7 @@ fn invert(m: &Array2<f64>) -> Result<Array2<f64>, IdentError> {
 }
 
 /// Least squares of the rows of `target` on `[features, 1]`: returns (M, o), target ~ M f + o.
-fn affine_lstsq(
+pub(crate) fn affine_lstsq(
     features: &Array2<f64>,
     target: &Array2<f64>,
 ) -> Result<(Array2<f64>, Array1<f64>, usize), IdentError> {
@@ -567,81 +630,29 @@ pub fn identify_ss(
             window,
         )?;
     }
-    let observers = modes
+    let output_coordinates: Vec<bool> = alignment
         .iter()
-        .map(|m| observer(m, &weights, window))
-        .collect::<Result<Vec<_>, _>>()?;
-    let mut states: Vec<Option<Vec<f64>>> = vec![None; n_obs];
-    {
-        let est = SsLoss {
-            trials: loss.trials.clone(),
-            observations: loss.observations.clone(),
-            observers,
-            window,
-        };
-        states.par_iter_mut().enumerate().for_each(|(o, st)| {
-            if let Some(i) = assign[o] {
-                *st = Some(est.state(i, o));
-            }
-        });
-    }
-
-    // 4. Refit on the common-basis states.
+        .map(|a| *a == BasisAlignment::OutputCoordinates)
+        .collect();
     let obs = loss.observations();
-    let mut refitted = vec![false; s_modes];
-    if config.refit {
-        for i in 0..s_modes {
-            let mut feats = Vec::new();
-            let mut next = Vec::new();
-            let mut outs = Vec::new();
-            let mut ofeats = Vec::new();
-            for o in 0..n_obs {
-                if assign[o] != Some(i) {
-                    continue;
-                }
-                let (tr, t) = obs[o];
-                let x = states[o]
-                    .as_ref()
-                    .expect("assigned observations have states");
-                let u = data.trials()[tr].u();
-                let y = data.trials()[tr].y();
-                let f: Vec<f64> = x.iter().copied().chain(u.row(t).iter().copied()).collect();
-                outs.push(y.row(t).to_vec());
-                ofeats.push(f.clone());
-                if o + 1 < n_obs
-                    && obs[o + 1] == (tr, t + 1)
-                    && let Some(xn) = &states[o + 1]
-                {
-                    feats.push(f);
-                    next.push(xn.clone());
-                }
-            }
-            let d = n + p;
-            if feats.len() < 2 * (d + 1) {
-                continue;
-            }
-            let to2 =
-                |v: &Vec<Vec<f64>>, c: usize| Array2::from_shape_fn((v.len(), c), |(r, k)| v[r][k]);
-            let (mab, g, rank1) = affine_lstsq(&to2(&feats, d), &to2(&next, n))?;
-            let (mcd, h, rank2) = affine_lstsq(&to2(&ofeats, d), &to2(&outs, q))?;
-            if rank1 < d + 1 || rank2 < d + 1 {
-                continue;
-            }
-            modes[i] = SubspaceFit {
-                a: mab.slice_axis(Axis(1), Slice::from(..n)).to_owned(),
-                b: mab.slice_axis(Axis(1), Slice::from(n..)).to_owned(),
-                c: mcd.slice_axis(Axis(1), Slice::from(..n)).to_owned(),
-                d: mcd.slice_axis(Axis(1), Slice::from(n..)).to_owned(),
-                g,
-                h,
-                ..modes[i].clone()
-            };
-            refitted[i] = true;
-        }
-    }
+    let refit = crate::ss_refit::refit_and_label(
+        &crate::ss_refit::RefitData {
+            trials: &loss.trials,
+            observations: obs,
+            weights: &weights,
+            window,
+        },
+        modes,
+        assign,
+        &output_coordinates,
+        config,
+    )?;
+    let modes = refit.modes;
+    let refitted = refit.refitted;
+    let states = refit.states;
     seconds[3] = t2.elapsed().as_secs_f64();
 
-    // 5. Partition.
+    // 5. Partition, on the observations and labels the refit picked.
     let t3 = Instant::now();
     let dim = match config.partition_domain {
         PartitionDomain::StateInput => n + p,
@@ -649,21 +660,29 @@ pub fn identify_ss(
     };
     let mut feats = Vec::new();
     let mut labels = Vec::new();
+    let mut svm_weights = Vec::new();
     for o in 0..n_obs {
-        if let (Some(i), Some(x)) = (assign[o], &states[o]) {
+        if let (Some(i), Some(x)) = (refit.partition_labels[o], &states[o]) {
             let (tr, t) = obs[o];
             feats.extend_from_slice(x);
             if dim > n {
                 feats.extend(data.trials()[tr].u().row(t).iter().copied());
             }
             labels.push(i);
+            svm_weights.push(refit.partition_weights[o]);
         }
     }
     let fx = Array2::from_shape_vec((labels.len(), dim), feats).expect("rows of equal length");
-    let (partition, train_mis) = if s_modes <= 1 {
+    let (partition, train_mis) = if s_modes <= 1 || svm_weights.iter().all(|w| *w <= 0.0) {
         (Partition::single(dim), 0.0)
     } else {
-        let fit = pwa_partition::fit_partition(fx.view(), &labels, s_modes, &config.svm)?;
+        let fit = pwa_partition::fit_partition_weighted(
+            fx.view(),
+            &labels,
+            &svm_weights,
+            s_modes,
+            &config.svm,
+        )?;
         (fit.partition, fit.training_misclassification)
     };
     seconds[4] = t3.elapsed().as_secs_f64();
@@ -721,6 +740,10 @@ pub fn identify_ss(
         refitted,
         candidate_eigenvalues,
         states,
+        labels: refit.labels,
+        kept: refit.kept,
+        partition_labels: refit.partition_labels,
+        partition_weights: refit.partition_weights,
         partition_training_misclassification: train_mis,
         misclassification: mis,
         partition_misclassification: pmis,
