@@ -75,7 +75,7 @@ pub struct SsConfig {
     /// plus `switch_penalty` median losses per switch (eq. 9 when the penalty is 0).
     pub reassign: bool,
     /// Cost of a mode switch between consecutive observations in the reassignment, in median
-    /// losses (default 10; >= 0). Near a boundary where the modes' dynamics nearly agree,
+    /// losses (default 3; >= 0). Near a boundary where the modes' dynamics nearly agree,
     /// eq. 9 decides each observation by noise; a switch penalty lets the evidence of the
     /// neighbouring observations decide.
     pub switch_penalty: f64,
@@ -121,7 +121,7 @@ impl Default for SsConfig {
             trim_factor: 10.0,
             refit_iterations: 3,
             reassign: true,
-            switch_penalty: 10.0,
+            switch_penalty: 3.0,
             partition_samples: PartitionSamples::Bracketed,
             confidence_weights: true,
             confidence_scale: 4.0,
