@@ -62,6 +62,10 @@ pub struct Args {
     /// Also write every row as JSON to this file.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// Output window of the state estimate that classifies the test samples, for the learned
+    /// and the true model [default: the identification's window].
+    #[arg(long, value_name = "W")]
+    class_window: Option<usize>,
     /// Write, per state-space case and seed, every training observation (truth, assignment,
     /// refit label, trim flag, partition label, residual under each mode) as CSV into DIR.
     #[arg(long, value_name = "DIR")]
@@ -298,6 +302,7 @@ fn score_ss(
     config: &SsConfig,
     guard: Option<f64>,
     dump: &Option<PathBuf>,
+    class_window: Option<usize>,
 ) -> anyhow::Result<Row> {
     let mut row = nan_row(case, seed);
     row.samples = train.n_samples();
@@ -338,9 +343,10 @@ fn score_ss(
     row.markov = mk;
     let (tm, trans) = truth_of(test);
     row.transition_share = trans.iter().filter(|b| **b).count() as f64 / trans.len() as f64;
-    let est = model.estimate_states(test, Some(report.window))?;
+    let cw = class_window.unwrap_or(report.window);
+    let est = model.estimate_states(test, Some(cw))?;
     row.part_test = split_mis(&est.modes, &tm, &trans);
-    let tru = truth.estimate_states(test, None)?;
+    let tru = truth.estimate_states(test, Some(cw))?;
     row.true_test = split_mis(&tru.modes, &tm, &trans);
     if let Some(l) = guard
         && model.n_modes() == 2
@@ -432,6 +438,7 @@ fn run_hopper(
     quick: bool,
     overlay_json: &Option<String>,
     dump: &Option<PathBuf>,
+    class_window: Option<usize>,
 ) -> anyhow::Result<Row> {
     let Family::Hopper {
         restitution,
@@ -474,6 +481,7 @@ fn run_hopper(
         &config,
         Some(l),
         dump,
+        class_window,
     )
 }
 
@@ -482,6 +490,7 @@ fn run_generic(
     seed: u64,
     overlay_json: &Option<String>,
     dump: &Option<PathBuf>,
+    class_window: Option<usize>,
 ) -> anyhow::Result<Row> {
     let Family::Ss(spec) = &case.family else {
         unreachable!()
@@ -495,7 +504,15 @@ fn run_generic(
     };
     let config = overlay(&base, overlay_json)?;
     score_ss(
-        &case.name, seed, &set.train, &set.test, &set.truth, &config, None, dump,
+        &case.name,
+        seed,
+        &set.train,
+        &set.test,
+        &set.truth,
+        &config,
+        None,
+        dump,
+        class_window,
     )
 }
 
@@ -689,10 +706,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut rows = Vec::new();
         for seed in args.first_seed..args.first_seed + args.seeds {
             let r = match &case.family {
-                Family::Hopper { .. } => {
-                    run_hopper(case, seed, args.quick, &args.ss_config, &args.dump)
+                Family::Hopper { .. } => run_hopper(
+                    case,
+                    seed,
+                    args.quick,
+                    &args.ss_config,
+                    &args.dump,
+                    args.class_window,
+                ),
+                Family::Ss(_) => {
+                    run_generic(case, seed, &args.ss_config, &args.dump, args.class_window)
                 }
-                Family::Ss(_) => run_generic(case, seed, &args.ss_config, &args.dump),
                 Family::Arx(_) => run_arx(case, seed, &args.arx_config),
             }
             .with_context(|| format!("case {}, seed {seed}", case.name))?;

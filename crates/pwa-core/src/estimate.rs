@@ -413,7 +413,7 @@ impl crate::PwaStateSpaceModel {
 
     fn window_for(&self, window: Option<usize>) -> Result<usize> {
         let min = min_window(self.n_states(), self.n_outputs());
-        let w = window.unwrap_or(min);
+        let w = window.or(self.estimate_window).unwrap_or(min);
         if w < min {
             return Err(CoreError::invalid(
                 "window",
@@ -459,7 +459,8 @@ impl crate::PwaStateSpaceModel {
     /// The state and mode at every sample of every trial of `data`, estimated from its
     /// outputs (the classification of new data): sample t uses the window starting at
     /// `min(t, T - w)` (see [`Self::estimate_state`]), with outputs weighted by 1 / their
-    /// standard deviation over `data`. `window` defaults to `ceil(n / q)`.
+    /// standard deviation over `data`. `window` defaults to the recorded
+    /// [`Self::estimate_window`](crate::PwaStateSpaceModel::estimate_window), else `ceil(n / q)`.
     ///
     /// Errors on a p/q mismatch, a window too short to observe the state, a trial with at most
     /// w samples, or an unobservable model.

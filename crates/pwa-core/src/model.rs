@@ -392,6 +392,10 @@ pub struct PwaStateSpaceModel {
     pub partition_domain: PartitionDomain,
     /// The data columns and sample period the model was identified from, if recorded.
     pub data: Option<DataColumns>,
+    /// The output window of the state estimate the model was identified with, if recorded:
+    /// the default window of [`PwaStateSpaceModel::estimate_states`] and the other calls
+    /// that estimate states from outputs.
+    pub estimate_window: Option<usize>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -402,12 +406,17 @@ struct PwaSsData {
     partition_domain: PartitionDomain,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     data: Option<DataColumns>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    estimate_window: Option<usize>,
 }
 
 impl TryFrom<PwaSsData> for PwaStateSpaceModel {
     type Error = CoreError;
     fn try_from(d: PwaSsData) -> Result<Self> {
-        let m = PwaStateSpaceModel::new(d.submodels, d.partition, d.partition_domain)?;
+        let mut m = PwaStateSpaceModel::new(d.submodels, d.partition, d.partition_domain)?;
+        if let Some(w) = d.estimate_window {
+            m = m.with_estimate_window(w)?;
+        }
         match d.data {
             Some(c) => m.with_data(c),
             None => Ok(m),
@@ -422,6 +431,7 @@ impl From<PwaStateSpaceModel> for PwaSsData {
             partition: m.partition,
             partition_domain: m.partition_domain,
             data: m.data,
+            estimate_window: m.estimate_window,
         }
     }
 }
@@ -491,7 +501,26 @@ impl PwaStateSpaceModel {
             partition,
             partition_domain,
             data: None,
+            estimate_window: None,
         })
+    }
+
+    /// The model with the default state-estimate window recorded; errors if the window cannot
+    /// observe the state (`w < ceil(n / q)`).
+    pub fn with_estimate_window(mut self, window: usize) -> Result<Self> {
+        let min = crate::estimate::min_window(self.n_states(), self.n_outputs());
+        if window < min {
+            return Err(CoreError::invalid(
+                "estimate_window",
+                format!(
+                    "w = {window} cannot observe {} states from {} outputs: need w >= {min}",
+                    self.n_states(),
+                    self.n_outputs()
+                ),
+            ));
+        }
+        self.estimate_window = Some(window);
+        Ok(self)
     }
 
     /// The model with the description of its data recorded (checked against p and q).

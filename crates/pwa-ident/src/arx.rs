@@ -57,6 +57,25 @@ pub struct ArxConfig {
     /// submodels (eq. 9 with the refit thetas), fit the partition again and refit. Outliers stay
     /// outliers. 0 gives the plain pipeline.
     pub refine_passes: usize,
+    /// After the refinement passes, alternate (PARC-style, started from the certified
+    /// selection) relabelling the observations by `loss / sigma^2 + gamma * penalty` (the
+    /// penalty is how far the partition puts the observation outside the label's region, in
+    /// SVM margins), refitting the submodels on their labels and re-learning the partition,
+    /// while the model's one-step error on the training data falls (default `true`; see
+    /// `docs/pwarx.md`).
+    pub partition_refinement: bool,
+    /// The SVM's soft-margin penalty C within the refinement (default 1000; > 0): its labels are
+    /// consistent with a partition up to the boundary noise, so the hinge losses should
+    /// dominate the margin term.
+    pub refinement_svm_c: f64,
+    /// The refinement stops after this many alternations without a lower one-step loss
+    /// (default 3; >= 1).
+    pub refinement_patience: usize,
+    /// Maximum alternations of the partition refinement (default 30; >= 1).
+    pub refinement_iterations: usize,
+    /// The weight gamma of the partition penalty in the refinement's relabelling (default 10;
+    /// > 0).
+    pub refinement_gamma: f64,
     /// Largest `N * T` for which the loss matrix is stored densely (default 25 000 000, i.e.
     /// 200 MB); above it the selection runs matrix-free through
     /// [`crate::loss::CandidateLosses`] (rows recomputed on demand, same values).
@@ -74,6 +93,11 @@ impl Default for ArxConfig {
             irls_iterations: 50,
             relabel_by_partition: true,
             refine_passes: 1,
+            partition_refinement: true,
+            refinement_svm_c: 1000.0,
+            refinement_patience: 3,
+            refinement_iterations: 30,
+            refinement_gamma: 10.0,
             dense_loss_limit: 25_000_000,
         }
     }
@@ -94,6 +118,18 @@ impl ArxConfig {
         self.select.validate()?;
         self.loss.validate()?;
         self.svm.validate()?;
+        if self.refinement_iterations == 0 {
+            return Err(IdentError::InvalidSetting {
+                name: "refinement_iterations",
+                reason: "must be at least 1, got 0".into(),
+            });
+        }
+        if !(self.refinement_gamma.is_finite() && self.refinement_gamma > 0.0) {
+            return Err(IdentError::InvalidSetting {
+                name: "refinement_gamma",
+                reason: format!("must be finite and > 0, got {}", self.refinement_gamma),
+            });
+        }
         if self.irls_iterations == 0 {
             return Err(IdentError::InvalidSetting {
                 name: "irls_iterations",
@@ -170,6 +206,11 @@ pub struct ArxReport {
     pub partition_misclassification: f64,
     /// Modes whose last refit had fewer than `m + 1` observations and kept the previous theta.
     pub modes_not_refit: Vec<usize>,
+    /// Rows whose regressor holds the output of an outlier: kept out of the partition and the
+    /// refit.
+    pub contaminated: Vec<usize>,
+    /// Alternations the partition refinement ran (0 when off or for one mode).
+    pub refinement_iterations: usize,
     /// Time of each stage.
     pub timings: StageTimings,
     /// Warnings about the result (see `docs/pwarx.md`): modes with very few observations, a
@@ -240,7 +281,15 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
 
     // Partition, relabel and refit; then `refine_passes` times: reassign the inliers by the
     // refit submodels' losses (eq. 9 with the refit thetas) and repeat.
-    let mut labels_now = assignment.clone();
+    // Rows whose regressor holds the output of an outlier (an observation the outlier cost
+    // took): their regressor is corrupted, so they are kept out of the partition and the refit
+    // (they still get the partition's mode in the report).
+    let contaminated = contaminated_rows(&reg.origin, &assignment, config.regressor.na);
+    let mut labels_now: Vec<Option<usize>> = assignment
+        .iter()
+        .zip(&contaminated)
+        .map(|(a, c)| if *c { None } else { *a })
+        .collect();
     let mut thetas: Vec<Array2<f64>> = keep
         .iter()
         .map(|&old| {
@@ -312,9 +361,32 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
         timings.refit += t0.elapsed().as_secs_f64();
         result = Some((partition, misclassification, modes, not_refit));
     }
-    let Some((partition, partition_misclassification, modes, modes_not_refit)) = result else {
+    let Some((mut partition, mut partition_misclassification, mut modes, modes_not_refit)) = result
+    else {
         unreachable!("the refinement loop runs at least once")
     };
+    let mut refinement_iterations = 0;
+    if config.partition_refinement && s > 1 {
+        let t0 = Instant::now();
+        let usable: Vec<bool> = labels_now.iter().map(Option::is_some).collect();
+        if let Some(r) = refine_partition(&reg, &usable, thetas.clone(), partition.clone(), config)?
+        {
+            refinement_iterations = r.iterations;
+            thetas = r.thetas;
+            partition = r.partition;
+            partition_misclassification = r.training_misclassification;
+            modes = (0..t)
+                .map(|i| labels_now[i].map(|_| partition.region(reg.matrix.row(i))))
+                .collect();
+        }
+        timings.partition += t0.elapsed().as_secs_f64();
+    }
+    // Contaminated rows get the partition's mode too (they are not outliers).
+    for i in 0..t {
+        if contaminated[i] && assignment[i].is_some() {
+            modes[i] = Some(partition.region(reg.matrix.row(i)));
+        }
+    }
     let mut counts = vec![0usize; s];
     for md in modes.iter().flatten() {
         counts[*md] += 1;
@@ -347,6 +419,8 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
         outliers,
         partition_misclassification,
         modes_not_refit,
+        contaminated: (0..t).filter(|&i| contaminated[i]).collect(),
+        refinement_iterations,
         timings,
         selection,
         warnings: Vec::new(),
@@ -435,4 +509,119 @@ fn weighted_ls(
         out[k] /= scale[k];
     }
     out
+}
+
+/// Rows whose regressor `y(t-1) .. y(t-na)` holds the target of a row the selection declared an
+/// outlier (same trial).
+fn contaminated_rows(
+    origin: &[(usize, usize)],
+    assignment: &[Option<usize>],
+    na: usize,
+) -> Vec<bool> {
+    let outlying: std::collections::HashSet<(usize, usize)> = origin
+        .iter()
+        .zip(assignment)
+        .filter_map(|(o, a)| a.is_none().then_some(*o))
+        .collect();
+    origin
+        .iter()
+        .map(|&(tr, t)| (1..=na).any(|j| t >= j && outlying.contains(&(tr, t - j))))
+        .collect()
+}
+
+/// What [`refine_partition`] found.
+struct Refined {
+    thetas: Vec<Array2<f64>>,
+    partition: Partition,
+    training_misclassification: f64,
+    iterations: usize,
+}
+
+/// The PARC-style partition refinement of [`ArxConfig::partition_refinement`] through
+/// [`crate::alternate::alternate`]: returns the best iterate by the model's one-step loss, or
+/// None if no iterate improved on the start.
+fn refine_partition(
+    reg: &pwa_core::Regressors,
+    usable: &[bool],
+    thetas: Vec<Array2<f64>>,
+    partition: Partition,
+    config: &ArxConfig,
+) -> Result<Option<Refined>, IdentError> {
+    let s = thetas.len();
+    let m = reg.dim();
+    let rows: Vec<usize> = (0..reg.len()).filter(|&i| usable[i]).collect();
+    if rows.is_empty() {
+        return Ok(None);
+    }
+    let x = reg.matrix.select(ndarray::Axis(0), &rows);
+    let losses_of = |thetas: &[Array2<f64>]| -> Vec<Vec<f64>> {
+        thetas
+            .iter()
+            .map(|th| {
+                rows.iter()
+                    .map(|&i| {
+                        observation_loss(
+                            th.view(),
+                            reg.matrix.row(i),
+                            reg.targets.row(i),
+                            config.loss,
+                        )
+                    })
+                    .collect()
+            })
+            .collect()
+    };
+    let refit_on = |thetas: &mut [Array2<f64>], labels: &[usize]| {
+        for (k, th) in thetas.iter_mut().enumerate() {
+            let mine: Vec<usize> = rows
+                .iter()
+                .zip(labels)
+                .filter(|(_, l)| **l == k)
+                .map(|(&i, _)| i)
+                .collect();
+            if mine.len() > m {
+                *th = refit(
+                    reg.matrix.view(),
+                    reg.targets.view(),
+                    &mine,
+                    config.loss,
+                    config.irls_iterations,
+                );
+            }
+        }
+    };
+    let svm = SvmConfig {
+        c: config.refinement_svm_c,
+        ..config.svm.clone()
+    };
+    let settings = crate::alternate::AlternateSettings {
+        gamma: config.refinement_gamma,
+        iterations: config.refinement_iterations,
+        patience: config.refinement_patience,
+        svm: &svm,
+    };
+    let mut work = thetas.clone();
+    let start = losses_of(&work);
+    let best = crate::alternate::alternate(
+        x.view(),
+        start,
+        &vec![1.0; rows.len()],
+        partition,
+        &settings,
+        &mut |labels| {
+            refit_on(&mut work, labels);
+            Ok(Some(losses_of(&work)))
+        },
+    )?;
+    Ok(best.map(|b| {
+        let mut th = thetas;
+        refit_on(&mut th, &b.labels);
+        debug_assert_eq!(th.len(), s);
+        Refined {
+            thetas: th,
+            partition: b.partition,
+            training_misclassification: b.training_misclassification,
+            iterations: b.iterations,
+        }
+    }))
 }

@@ -32,6 +32,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+mod alternate;
 pub mod arx;
 pub mod baseline;
 pub mod candidates;

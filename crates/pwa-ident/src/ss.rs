@@ -49,8 +49,11 @@ pub struct SsConfig {
     pub segment: usize,
     /// Step between the starts of consecutive segments (default 1; >= 1).
     pub stride: usize,
-    /// Output window w of the state estimate (default `None` = `ceil(n / q)`, the shortest
-    /// that makes the state observable; w = 1 is C's pseudo-inverse).
+    /// Output window w of the state estimate (default `None`: `ceil(n / q)`, the shortest
+    /// that makes the state observable, when q >= n (w = 1 is C's pseudo-inverse), and
+    /// `3 ceil(n / q)` when q < n: with a window just long enough to observe the state, the
+    /// loss has a single residual degree of freedom, the selection LP is fractional and slow
+    /// and eq. 9 is decided by noise; see `docs/subspace.md`).
     pub window: Option<usize>,
     /// Number of modes s (default 2; >= 1).
     pub modes: usize,
@@ -91,6 +94,16 @@ pub struct SsConfig {
     /// The loss margin, in median losses of the mode, that gives an observation full weight
     /// (default 4; > 0).
     pub confidence_scale: f64,
+    /// After the SVM, the PARC-style alternation of relabelling and re-learning the partition
+    /// (with the refitted modes fixed) while the model loss falls (default `true`; q >= n only:
+    /// with longer windows the labels describe windows, not samples). See `docs/subspace.md`.
+    pub partition_refinement: bool,
+    /// Weight gamma of the partition penalty in the alternation's relabelling (default 10; > 0).
+    pub refinement_gamma: f64,
+    /// Maximum alternations (default 30; >= 1).
+    pub refinement_iterations: usize,
+    /// Stop after this many alternations without a lower model loss (default 3; >= 1).
+    pub refinement_patience: usize,
     /// Solver of the selection (default `Auto`).
     pub solver: SolverChoice,
     /// Relative gap requested from the selection (default `1e-6`).
@@ -125,6 +138,10 @@ impl Default for SsConfig {
             partition_samples: PartitionSamples::Bracketed,
             confidence_weights: true,
             confidence_scale: 4.0,
+            partition_refinement: true,
+            refinement_gamma: 10.0,
+            refinement_iterations: 30,
+            refinement_patience: 3,
             solver: SolverChoice::Auto,
             gap_tolerance: 1e-6,
             dense_loss_limit: 64_000_000,
@@ -169,7 +186,9 @@ impl SsConfig {
             return bad("stride", "must be at least 1".into());
         }
         let min_w = n.div_ceil(q);
-        let window = self.window.unwrap_or(min_w);
+        let window = self
+            .window
+            .unwrap_or(if q >= n { min_w } else { 3 * min_w });
         if window < min_w {
             return bad(
                 "window",
@@ -210,6 +229,18 @@ impl SsConfig {
             return bad(
                 "switch_penalty",
                 format!("must be finite and >= 0, got {}", self.switch_penalty),
+            );
+        }
+        if !(self.refinement_gamma.is_finite() && self.refinement_gamma > 0.0) {
+            return bad(
+                "refinement_gamma",
+                format!("must be finite and > 0, got {}", self.refinement_gamma),
+            );
+        }
+        if self.refinement_iterations == 0 || self.refinement_patience == 0 {
+            return bad(
+                "refinement_iterations",
+                "refinement_iterations and refinement_patience must be at least 1".into(),
             );
         }
         if self.refit_iterations == 0 {
@@ -291,6 +322,8 @@ pub struct SsReport {
     pub partition_labels: Vec<Option<usize>>,
     /// Per observation: the weight of its hinge loss in the partition's SVM.
     pub partition_weights: Vec<f64>,
+    /// Alternations of the partition refinement that improved the model loss (0: none/off).
+    pub refinement_iterations: usize,
     /// Share of assigned observations the partition puts in another region.
     pub partition_training_misclassification: f64,
     /// Share of observations whose assigned mode differs from the ground truth, under the
@@ -314,7 +347,6 @@ pub struct SsLoss<'a> {
     trials: Vec<(ArrayView2<'a, f64>, ArrayView2<'a, f64>)>,
     observations: Vec<(usize, usize)>,
     observers: Vec<WindowObserver>,
-    window: usize,
 }
 
 /// The observer (window least-squares state estimate, pwa-core's) of a subspace fit.
@@ -359,7 +391,6 @@ impl<'a> SsLoss<'a> {
             trials,
             observations,
             observers,
-            window,
         })
     }
 
@@ -621,8 +652,9 @@ pub fn identify_ss(
     }
     if aligned.iter().any(|a| !a) {
         align_by_switches(
-            &loss,
-            &selection,
+            &loss.trials,
+            &loss.observations,
+            &selection.assignment,
             &mut modes,
             &mut aligned,
             &mut alignment,
@@ -661,8 +693,10 @@ pub fn identify_ss(
     let mut feats = Vec::new();
     let mut labels = Vec::new();
     let mut svm_weights = Vec::new();
+    let mut rows = Vec::new();
     for o in 0..n_obs {
         if let (Some(i), Some(x)) = (refit.partition_labels[o], &states[o]) {
+            rows.push(o);
             let (tr, t) = obs[o];
             feats.extend_from_slice(x);
             if dim > n {
@@ -673,6 +707,7 @@ pub fn identify_ss(
         }
     }
     let fx = Array2::from_shape_vec((labels.len(), dim), feats).expect("rows of equal length");
+    let mut refinement_iterations = 0;
     let (partition, train_mis) = if s_modes <= 1 || svm_weights.iter().all(|w| *w <= 0.0) {
         (Partition::single(dim), 0.0)
     } else {
@@ -683,7 +718,34 @@ pub fn identify_ss(
             s_modes,
             &config.svm,
         )?;
-        (fit.partition, fit.training_misclassification)
+        let mut part = (fit.partition, fit.training_misclassification);
+        if config.partition_refinement && window / 2 == 0 {
+            // The PARC-style alternation (shared with the input/output form), with the modes
+            // fixed: the losses are the refit's.
+            let losses: Vec<Vec<f64>> = refit
+                .mode_losses
+                .iter()
+                .map(|v| rows.iter().map(|&o| v[o]).collect())
+                .collect();
+            let settings = crate::alternate::AlternateSettings {
+                gamma: config.refinement_gamma,
+                iterations: config.refinement_iterations,
+                patience: config.refinement_patience,
+                svm: &config.svm,
+            };
+            if let Some(b) = crate::alternate::alternate(
+                fx.view(),
+                losses,
+                &vec![1.0; rows.len()],
+                part.0.clone(),
+                &settings,
+                &mut |_| Ok(None),
+            )? {
+                part = (b.partition, b.training_misclassification);
+                refinement_iterations = b.iterations;
+            }
+        }
+        part
     };
     seconds[4] = t3.elapsed().as_secs_f64();
 
@@ -700,7 +762,8 @@ pub fn identify_ss(
             )
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let model = PwaStateSpaceModel::new(submodels, partition, config.partition_domain)?;
+    let model = PwaStateSpaceModel::new(submodels, partition, config.partition_domain)?
+        .with_estimate_window(window)?;
 
     // Ground truth, when every trial has it.
     let (mis, pmis) = if data.trials().iter().all(|t| t.modes().is_some()) {
@@ -744,6 +807,7 @@ pub fn identify_ss(
         kept: refit.kept,
         partition_labels: refit.partition_labels,
         partition_weights: refit.partition_weights,
+        refinement_iterations,
         partition_training_misclassification: train_mis,
         misclassification: mis,
         partition_misclassification: pmis,
@@ -798,9 +862,10 @@ fn condition(m: &Array2<f64>) -> Result<f64, IdentError> {
 /// squares on their states at switches: at a switch from mode i (on [tau - w, tau - 1]) to
 /// mode j (on [tau, tau + w]), mode i's state at tau - w propagated w steps and mode j's
 /// state at tau estimate the same physical state (no reset).
-fn align_by_switches(
-    loss: &SsLoss<'_>,
-    sel: &Selection,
+pub(crate) fn align_by_switches(
+    trials: &[(ArrayView2<'_, f64>, ArrayView2<'_, f64>)],
+    obs: &[(usize, usize)],
+    assign: &[Option<usize>],
     modes: &mut [SubspaceFit],
     aligned: &mut [bool],
     alignment: &mut [BasisAlignment],
@@ -814,8 +879,6 @@ fn align_by_switches(
             .unwrap_or(0);
         aligned[r] = true;
     }
-    let obs = &loss.observations;
-    let assign = &sel.assignment;
     let n = modes[0].a.nrows();
     // Repeat until no further mode can be linked.
     loop {
@@ -852,8 +915,8 @@ fn align_by_switches(
                 if !ok_before || !ok_after {
                     continue;
                 }
-                let xb = propagate(&modes[before], loss, o - window, window)?;
-                let xa = state_of(&modes[after], loss, o, window)?;
+                let xb = propagate(&modes[before], trials, obs, o - window, window)?;
+                let xa = state_of(&modes[after], trials, obs, o, window)?;
                 let (xr, xj) = if before_is_j { (xa, xb) } else { (xb, xa) };
                 xs_ref.push(xr);
                 xs_j.push(xj);
@@ -881,15 +944,16 @@ fn align_by_switches(
 /// State of model m at observation o (window estimate).
 fn state_of(
     m: &SubspaceFit,
-    loss: &SsLoss<'_>,
+    trials: &[(ArrayView2<'_, f64>, ArrayView2<'_, f64>)],
+    obs: &[(usize, usize)],
     o: usize,
     window: usize,
 ) -> Result<Vec<f64>, IdentError> {
     let q = m.c.nrows();
     let ob = observer(m, &vec![1.0; q], window)?;
     let mut scratch = vec![0.0; ob.scratch_len()];
-    let (tr, t) = loss.observations[o];
-    let (u, y) = loss.trials[tr];
+    let (tr, t) = obs[o];
+    let (u, y) = trials[tr];
     ob.eval(u, y, t, true, &mut scratch);
     Ok(ob.state_in(&scratch).to_vec())
 }
@@ -897,13 +961,14 @@ fn state_of(
 /// State of model m at observation o estimated there and propagated `steps` samples.
 fn propagate(
     m: &SubspaceFit,
-    loss: &SsLoss<'_>,
+    trials: &[(ArrayView2<'_, f64>, ArrayView2<'_, f64>)],
+    obs: &[(usize, usize)],
     o: usize,
     steps: usize,
 ) -> Result<Vec<f64>, IdentError> {
-    let mut x = Array1::from(state_of(m, loss, o, loss.window)?);
-    let (tr, t) = loss.observations[o];
-    let u = loss.trials[tr].0;
+    let mut x = Array1::from(state_of(m, trials, obs, o, steps)?);
+    let (tr, t) = obs[o];
+    let u = trials[tr].0;
     for k in 0..steps {
         x = m.a.dot(&x) + m.b.dot(&u.row(t + k)) + &m.g;
     }

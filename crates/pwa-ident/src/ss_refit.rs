@@ -78,6 +78,9 @@ pub(crate) struct RefitOutcome {
     /// Per observation: the weight of its hinge loss in the partition's SVM (0 when not learned
     /// from).
     pub partition_weights: Vec<f64>,
+    /// Loss of every final mode at every observation, `[mode][obs]` (NaN for outliers), clipped
+    /// at `trim_factor` times the largest median loss of a mode.
+    pub mode_losses: Vec<Vec<f64>>,
     /// Per observation: the state under `partition_labels` (or the assigned mode when the
     /// observation is not learned from; None for outliers), final models.
     pub states: Vec<Option<Vec<f64>>>,
@@ -262,6 +265,31 @@ fn reassign(
     }
 }
 
+/// Median loss of model m over the observations labelled i that `use_obs` keeps.
+fn median_kept_loss(
+    d: &RefitData<'_>,
+    m: &SubspaceFit,
+    i: usize,
+    labels: &[Option<usize>],
+    use_obs: &[bool],
+) -> Result<f64, IdentError> {
+    let ob = observer(m, d.weights, d.window)?;
+    let mut scratch = vec![0.0; ob.scratch_len()];
+    let mut v: Vec<f64> = (0..labels.len())
+        .filter(|&o| labels[o] == Some(i) && use_obs[o])
+        .map(|o| {
+            let (tr, t) = d.observations[o];
+            let (u, y) = d.trials[tr];
+            ob.eval(u, y, t, true, &mut scratch)
+        })
+        .collect();
+    if v.is_empty() {
+        return Ok(f64::INFINITY);
+    }
+    v.sort_by(f64::total_cmp);
+    Ok(v[v.len() / 2])
+}
+
 /// Least-squares refit of mode i on the kept observations; None if too few or rank deficient.
 #[allow(clippy::too_many_arguments)]
 fn refit_mode(
@@ -415,7 +443,7 @@ pub(crate) fn refit_and_label(
             })
             .collect();
         for i in 0..s {
-            if let Some(new) = refit_mode(
+            let Some(new) = refit_mode(
                 d,
                 &modes[i],
                 i,
@@ -423,7 +451,16 @@ pub(crate) fn refit_and_label(
                 &use_obs,
                 &states,
                 output_coordinates[i],
-            )? {
+            )?
+            else {
+                continue;
+            };
+            // Keep the refit only if it explains the mode's kept observations better (median
+            // loss): with a single output the states are window estimates whose errors can
+            // bias the state regression.
+            if median_kept_loss(d, &new, i, &labels, &use_obs)?
+                <= median_kept_loss(d, &modes[i], i, &labels, &use_obs)?
+            {
                 modes[i] = new;
                 refitted[i] = true;
             }
@@ -438,15 +475,11 @@ pub(crate) fn refit_and_label(
     let obs = d.observations;
     // Confidence of each label: how much worse the next-best mode explains the observation,
     // in units of the label's median residual, capped at 1 (see `confidence_scale`).
-    let all = if config.confidence_weights && s > 1 {
-        Some(evaluate_all(d, &modes, &labels)?)
-    } else {
-        None
-    };
+    let all = evaluate_all(d, &modes, &labels)?;
     let medians = median_per_mode(&labels, &resid, s);
     let confidence: Vec<f64> = (0..labels.len())
         .map(|o| {
-            let (Some(l), Some(all)) = (labels[o], &all) else {
+            let (Some(l), true) = (labels[o], config.confidence_weights && s > 1) else {
                 return 1.0;
             };
             let other = (0..s)
@@ -461,23 +494,43 @@ pub(crate) fn refit_and_label(
             }
         })
         .collect();
+    // The label of observation o describes its loss window t ..= t + w: a switch of the
+    // labels lies about w / 2 samples before the switch of the modes. For the partition, the
+    // state x(t) takes the label of the window that starts `shift = floor(w / 2)` samples
+    // earlier (when it is in the same trial).
+    let shift = d.window / 2;
+    let src: Vec<usize> = (0..labels.len())
+        .map(|o| {
+            let (tr, t) = obs[o];
+            if shift > 0 && o >= shift && obs[o - shift] == (tr, t.wrapping_sub(shift)) {
+                o - shift
+            } else {
+                o
+            }
+        })
+        .collect();
+    let plabels: Vec<Option<usize>> = (0..labels.len())
+        .map(|o| labels[o].and(labels[src[o]]))
+        .collect();
+    let pkept: Vec<bool> = (0..labels.len()).map(|o| kept[src[o]]).collect();
+    let pconf: Vec<f64> = (0..labels.len()).map(|o| confidence[src[o]]).collect();
     let partition_labels: Vec<Option<usize>> = (0..labels.len())
         .map(|o| {
-            let l = labels[o]?;
+            let l = plabels[o]?;
             let (tr, t) = obs[o];
             let prev = (o > 0 && obs[o - 1] == (tr, t.wrapping_sub(1))).then(|| o - 1);
             match config.partition_samples {
                 PartitionSamples::All => Some(l),
-                _ if kept[o] && config.partition_samples != PartitionSamples::Bracketed => Some(l),
+                _ if pkept[o] && config.partition_samples != PartitionSamples::Bracketed => Some(l),
                 PartitionSamples::Trimmed => None,
                 PartitionSamples::TrimmedRelabelled => (1..=(d.window + 1).min(o)).find_map(|k| {
-                    (obs[o - k] == (tr, t.wrapping_sub(k)) && kept[o - k])
-                        .then_some(labels[o - k])
+                    (obs[o - k] == (tr, t.wrapping_sub(k)) && pkept[o - k])
+                        .then_some(plabels[o - k])
                         .flatten()
                 }),
                 PartitionSamples::Bracketed => {
-                    let before = prev.filter(|&k| kept[k]).and_then(|k| labels[k]);
-                    let after = kept[o].then_some(l);
+                    let before = prev.filter(|&k| pkept[k]).and_then(|k| plabels[k]);
+                    let after = pkept[o].then_some(l);
                     match (before, after) {
                         (Some(a), Some(b)) => (a == b).then_some(a),
                         (a, b) => a.or(b),
@@ -495,18 +548,18 @@ pub(crate) fn refit_and_label(
             // when both bracketing observations agree).
             let (tr, t) = obs[o];
             let mut w: f64 = 0.0;
-            if kept[o] && labels[o] == Some(pl) {
-                w = w.max(confidence[o]);
+            if pkept[o] && plabels[o] == Some(pl) {
+                w = w.max(pconf[o]);
             }
             if config.partition_samples == PartitionSamples::Bracketed
                 && o > 0
                 && obs[o - 1] == (tr, t.wrapping_sub(1))
-                && kept[o - 1]
-                && labels[o - 1] == Some(pl)
+                && pkept[o - 1]
+                && plabels[o - 1] == Some(pl)
             {
-                w = w.max(confidence[o - 1]);
+                w = w.max(pconf[o - 1]);
             }
-            if config.partition_samples != PartitionSamples::Bracketed && !kept[o] {
+            if config.partition_samples != PartitionSamples::Bracketed && !pkept[o] {
                 w = 1.0;
             }
             w
@@ -514,11 +567,17 @@ pub(crate) fn refit_and_label(
         .collect();
     let state_labels: Vec<Option<usize>> = partition_labels
         .iter()
-        .zip(&labels)
+        .zip(&plabels)
         .map(|(p, l)| p.or(*l))
         .collect();
     let (states, _) = evaluate(d, &modes, &state_labels)?;
+    let clip = config.trim_factor * medians.iter().copied().fold(0.0, f64::max);
+    let mode_losses: Vec<Vec<f64>> = all
+        .into_iter()
+        .map(|v| v.into_iter().map(|r| r.min(clip)).collect())
+        .collect();
     Ok(RefitOutcome {
+        mode_losses,
         modes,
         refitted,
         labels,
