@@ -6,10 +6,11 @@
 //! are rejected (exit 2) rather than silently ignored, so their defaults are applied here,
 //! not by clap.
 
-use std::path::PathBuf;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use pwa_core::{CsvSpec, PartitionDomain, PwaModel, RegressorSpec, load_csv};
+use pwa_core::{CsvSpec, DataColumns, PartitionDomain, PwaModel, RegressorSpec, load_csv};
 use pwa_ident::IdentError;
 use pwa_ident::arx::{ArxConfig, identify};
 use pwa_ident::candidates::Sampling;
@@ -116,6 +117,76 @@ pub struct IdentifyArgs {
     /// as JSON [default: none].
     #[arg(long, value_name = "FILE")]
     pub report: Option<PathBuf>,
+    /// Also write the assignment of every observation (eq. 9) as CSV: columns trial, t, mode
+    /// (the selected submodel explaining it; empty for an outlier), loss (its loss under that
+    /// submodel, the outlier cost for an outlier), outlier (0/1), final_mode (the mode after
+    /// the refit and partition) [default: none].
+    #[arg(long, value_name = "FILE")]
+    pub assignment: Option<PathBuf>,
+}
+
+/// Whether two paths name the same file (existing files compared after resolving links).
+pub fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(x), Ok(y)) => x == y,
+        _ => a == b,
+    }
+}
+
+/// Refuses outputs that would overwrite the data file (`what` names the option).
+pub fn check_outputs(data: &Path, outputs: &[(&str, Option<&Path>)]) -> anyhow::Result<()> {
+    for (what, path) in outputs {
+        if let Some(p) = path
+            && same_file(data, p)
+        {
+            bail!(
+                "{what} {} is the data file given with --data: refusing to overwrite the input",
+                p.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The description of the data recorded in the model.
+fn data_columns(args: &IdentifyArgs, dt: f64) -> DataColumns {
+    DataColumns {
+        inputs: args.inputs.clone(),
+        outputs: args.outputs.clone(),
+        trial: args.trial_column.clone(),
+        time: args.time_column.clone(),
+        dt,
+    }
+}
+
+/// Writes the assignment CSV (see `--assignment`).
+fn write_assignment(
+    path: &Path,
+    origin: &[(usize, usize)],
+    assignment: &[Option<usize>],
+    loss: &[f64],
+    final_mode: &[Option<usize>],
+) -> anyhow::Result<()> {
+    let mut csv = String::from("trial,t,mode,loss,outlier,final_mode\n");
+    for (k, &(tr, t)) in origin.iter().enumerate() {
+        let opt = |v: Option<usize>| v.map_or(String::new(), |v| v.to_string());
+        writeln!(
+            csv,
+            "{tr},{t},{},{:?},{},{}",
+            opt(assignment[k]),
+            loss[k],
+            u8::from(assignment[k].is_none()),
+            opt(final_mode[k])
+        )?;
+    }
+    std::fs::write(path, csv).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Prints the library's warnings, one line each.
+fn warn(warnings: &[String]) {
+    for w in warnings {
+        eprintln!("pwa: warning: {w}");
+    }
 }
 
 /// The options of `pwa identify` that only `--form ss` uses (marked [ss] in --help).
@@ -132,8 +203,10 @@ pub struct SsArgs {
     #[arg(long, value_name = "J")]
     pub stride: Option<usize>,
     /// [ss] Output window w of the state estimate in the loss (least squares through the
-    /// candidate's observability matrix; w = 1 is C's pseudo-inverse)
-    /// [default: ceil(n / q), the shortest that observes the state].
+    /// candidate's observability matrix; w = 1 is C's pseudo-inverse); recorded in the model as
+    /// the window that `pwa predict` and `pwa classify` estimate states with
+    /// [default: ceil(n / q), the shortest that observes the state, when q >= n; 3 ceil(n / q)
+    /// when q < n].
     #[arg(long, value_name = "W")]
     pub window: Option<usize>,
     /// [ss] Domain of the partition: state-input ([x; u], eq. 2) or state-only (x)
@@ -233,6 +306,14 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<()> {
             if wrong.len() == 1 { "ies" } else { "y" }
         );
     }
+    check_outputs(
+        &args.data,
+        &[
+            ("-o", Some(args.output.as_path())),
+            ("--report", args.report.as_deref()),
+            ("--assignment", args.assignment.as_deref()),
+        ],
+    )?;
     let spec = csv_spec(
         &args.inputs,
         &args.outputs,
@@ -267,10 +348,21 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<()> {
         },
     };
     let (model, report) = identify(&data, &config)?;
+    let model = model.with_data(data_columns(&args, data.dt()))?;
     model.save_json(&args.output)?;
     if let Some(path) = &args.report {
         write_report(path, &report)?;
     }
+    if let Some(path) = &args.assignment {
+        write_assignment(
+            path,
+            &report.origin,
+            &report.assignment,
+            &report.assignment_loss,
+            &report.modes,
+        )?;
+    }
+    warn(&report.warnings);
     eprintln!(
         "pwa identify: {} modes, counts {:?}, {} outliers, {} candidates, integer cost {:.6e}, gap {:.2e}",
         model.n_modes(),
@@ -309,10 +401,22 @@ fn run_ss(args: &IdentifyArgs, spec: &CsvSpec) -> anyhow::Result<()> {
     let data = load_csv(&args.data, spec)?;
     let (model, report) = identify_ss(&data, &config).map_err(name_option)?;
     let n_modes = model.n_modes();
-    PwaModel::StateSpace(model).save_json(&args.output)?;
+    PwaModel::StateSpace(model)
+        .with_data(data_columns(args, data.dt()))?
+        .save_json(&args.output)?;
     if let Some(path) = &args.report {
         write_report(path, &report)?;
     }
+    if let Some(path) = &args.assignment {
+        write_assignment(
+            path,
+            &report.observations,
+            &report.selection.assignment,
+            &report.assignment_loss,
+            &report.labels,
+        )?;
+    }
+    warn(&report.warnings);
     let mut counts = vec![0usize; n_modes];
     for &i in report.selection.assignment.iter().flatten() {
         counts[i] += 1;

@@ -5,6 +5,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod classify;
 mod identify;
 mod predict;
 mod select;
@@ -23,6 +24,8 @@ enum Command {
     Identify(identify::IdentifyArgs),
     /// Apply a PWA model to new data: one-step predictions or free-run simulation.
     Predict(predict::PredictArgs),
+    /// The mode of every sample of new data under a PWA model.
+    Classify(classify::ClassifyArgs),
     /// Solve the selection program (k-median LP relaxation) for a loss matrix.
     Select(select::SelectArgs),
 }
@@ -32,6 +35,7 @@ fn main() {
     let result = match cli.command {
         Command::Identify(args) => identify::run(args),
         Command::Predict(args) => predict::run(args),
+        Command::Classify(args) => classify::run(args),
         Command::Select(args) => select::run(args),
     };
     if let Err(err) = result {

@@ -2,30 +2,23 @@
 //! binary: the two-mode fixture against its known truth, noise-free free runs against the
 //! library's simulation, and each bad input with its one-line message.
 
+mod common;
+
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
+
+use common::pwa;
 
 use ndarray::{Array1, Array2, ArrayView2, array};
 use pwa_core::{PartitionDomain, PwaModel, PwaStateSpaceModel, StateSpaceSubmodel};
 
 fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures/ss")
-        .join(name)
+    common::fixture("ss", name)
 }
 
 fn scratch(test: &str) -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("pwa-cli-ss-{test}"));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn pwa(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pwa"))
-        .args(args)
-        .output()
-        .unwrap()
+    common::scratch(&format!("ss-{test}"))
 }
 
 /// `pwa identify` on the fixture (columns trial, u, y1, y2, mode) with extra arguments.
@@ -53,11 +46,7 @@ fn identify(out: &Path, extra: &[&str]) -> Output {
 }
 
 fn fails_with(out: Output, needle: &str) {
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "stderr: {err}");
-    assert!(err.starts_with("pwa: error: "), "{err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
-    assert!(err.contains(needle), "expected {needle:?} in {err}");
+    common::fails_with_all(out, &[needle]);
 }
 
 fn load_ss(path: &Path) -> PwaStateSpaceModel {
@@ -362,29 +351,53 @@ fn free_run_with_one_output_for_two_states() {
     free_run_reproduces_noise_free_data(&model, "free-q1");
 }
 
+/// One-step prediction of noise-free data by the model that generated it is exact: the state
+/// estimated from y(t) (C's pseudo-inverse, q = n) stepped once gives y(t+1).
 #[test]
-fn one_step_prediction_of_a_state_space_model_is_refused() {
+fn one_step_prediction_of_noise_free_data_is_exact() {
+    let truth = load_ss(&fixture("two_mode_truth.json"));
     let dir = scratch("one-step");
+    let model_path = dir.join("model.json");
+    PwaModel::StateSpace(truth.clone())
+        .save_json(&model_path)
+        .unwrap();
+    let t_len = 30;
+    let u = Array2::from_shape_fn((t_len, 1), |(t, _)| 0.2 * (0.9 * t as f64).sin());
+    let sim = truth.simulate(array![1.2, -0.4].view(), u.view()).unwrap();
+    let data = dir.join("data.csv");
+    let names = write_csv(&data, &[(u, sim.outputs.clone())]);
     let pred = dir.join("pred.csv");
-    let model = fixture("two_mode_truth.json");
-    let data = fixture("two_mode.csv");
     let out = pwa(&[
         "predict",
         "--model",
-        model.to_str().unwrap(),
+        model_path.to_str().unwrap(),
         "--data",
         data.to_str().unwrap(),
         "--inputs",
         "u",
         "--outputs",
-        "y1,y2",
+        &names.join(","),
         "--trial-column",
         "trial",
         "-o",
         pred.to_str().unwrap(),
     ]);
-    fails_with(out, "--simulate");
-    assert!(!pred.exists());
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows = read_predictions(&pred);
+    assert_eq!(rows.len(), t_len - 1, "y(1) .. y(T-1) are predicted");
+    for (k, t, mode, y) in rows {
+        assert_eq!((k, mode), (0, sim.modes[t]), "t {t}");
+        for (r, v) in y.iter().enumerate() {
+            assert!(
+                (v - sim.outputs[(t, r)]).abs() <= 1e-10,
+                "t {t}, output {r}"
+            );
+        }
+    }
 }
 
 #[test]
@@ -401,7 +414,7 @@ fn help_documents_the_state_space_options_and_defaults() {
         "--stride <J>",
         "[default: 1]",
         "--window <W>",
-        "[default: ceil(n / q)",
+        "[default: ceil(n / q), the shortest that observes the state, when q >= n",
         "--partition-domain <DOMAIN>",
         "[default: state-input]",
         "state-only",

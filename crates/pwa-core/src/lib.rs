@@ -51,8 +51,8 @@ pub use error::{CoreError, Result, TrialSource};
 pub use estimate::{StateEstimates, WindowObserver, min_window};
 pub use io::{CsvSpec, load_csv, load_csv_reader};
 pub use model::{
-    ArxSimulation, DataColumns, FORMAT_VERSION, OneStepPrediction, PartitionDomain, PwaModel,
-    PwaStateSpaceModel, PwarxModel, SsSimulation,
+    ArxSimulation, Classification, DataColumns, FORMAT_VERSION, OneStepPrediction, PartitionDomain,
+    PwaModel, PwaStateSpaceModel, PwarxModel, SsSimulation,
 };
 pub use partition::Partition;
 pub use regressor::{RegressorSpec, Regressors};

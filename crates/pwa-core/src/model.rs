@@ -148,6 +148,15 @@ pub struct OneStepPrediction {
     pub origin: Vec<(usize, usize)>,
 }
 
+/// The mode of every classified sample of a dataset.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Classification {
+    /// `(trial, t)` of each classified sample.
+    pub origin: Vec<(usize, usize)>,
+    /// Its mode.
+    pub modes: Vec<usize>,
+}
+
 /// A free-run simulation of a [`PwarxModel`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct ArxSimulation {
@@ -291,6 +300,17 @@ impl PwarxModel {
     pub fn predict_one_step(&self, data: &Dataset) -> Result<OneStepPrediction> {
         self.check_data(data.n_inputs(), data.n_outputs(), "dataset")?;
         self.predict_regressors(&data.regressors(&self.spec)?)
+    }
+
+    /// The mode of every sample of `data` that has a regressor (the region of r(t)). Errors as
+    /// [`PwarxModel::predict_one_step`].
+    pub fn classify(&self, data: &Dataset) -> Result<Classification> {
+        self.check_data(data.n_inputs(), data.n_outputs(), "dataset")?;
+        let reg = data.regressors(&self.spec)?;
+        Ok(Classification {
+            modes: reg.matrix.outer_iter().map(|r| self.mode(r)).collect(),
+            origin: reg.origin,
+        })
     }
 
     /// One-step-ahead prediction on one trial (origins name trial 0).
@@ -796,6 +816,32 @@ impl PwaModel {
             PwaModel::Arx(m) => PwaModel::Arx(m.with_data(data)?),
             PwaModel::StateSpace(m) => PwaModel::StateSpace(m.with_data(data)?),
         })
+    }
+
+    /// The mode of every sample of `data` the model can classify: the region of each
+    /// regressor (input/output form), or of the state estimated from the outputs with the
+    /// recorded window (state-space form, [`PwaStateSpaceModel::estimate_states`]).
+    pub fn classify(&self, data: &Dataset) -> Result<Classification> {
+        match self {
+            PwaModel::Arx(m) => m.classify(data),
+            PwaModel::StateSpace(m) => {
+                let e = m.estimate_states(data, None)?;
+                Ok(Classification {
+                    origin: e.origin,
+                    modes: e.modes,
+                })
+            }
+        }
+    }
+
+    /// One-step-ahead prediction from measured outputs, in either form
+    /// ([`PwarxModel::predict_one_step`], [`PwaStateSpaceModel::predict_one_step`] with the
+    /// recorded window).
+    pub fn predict_one_step(&self, data: &Dataset) -> Result<OneStepPrediction> {
+        match self {
+            PwaModel::Arx(m) => m.predict_one_step(data),
+            PwaModel::StateSpace(m) => m.predict_one_step(data, None),
+        }
     }
 
     /// Number of inputs p.

@@ -195,6 +195,8 @@ pub struct ArxReport {
     /// [`ArxConfig::relabel_by_partition`] is set, else [`ArxReport::assignment`]. The refit uses
     /// these labels.
     pub modes: Vec<Option<usize>>,
+    /// Per regressor row: the loss of its eq.-9 candidate (the outlier cost for outliers).
+    pub assignment_loss: Vec<f64>,
     /// `(trial, t)` of each regressor row.
     pub origin: Vec<(usize, usize)>,
     /// Observations per final mode.
@@ -408,7 +410,42 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
         .iter()
         .map(|&i| cands.centres[selection.selected[i]])
         .collect();
+    let warnings = {
+        let mut w = Vec::new();
+        crate::ss::few_observations(&mut w, &counts, (2 * (m + 1)).max(t / 100));
+        let (mut agree, mut total) = (0usize, 0usize);
+        for i in 0..t {
+            if let Some(l) = labels_now[i] {
+                total += 1;
+                agree += usize::from(model.mode(reg.matrix.row(i)) == l);
+            }
+        }
+        crate::ss::disagreement(&mut w, agree, total);
+        if let Some(c) = regressor_condition(reg.matrix.view())
+            && c > 1e8
+        {
+            w.push(format!(
+                "the regressors are nearly collinear (condition number {c:.1e} after                  standardizing): the input is not exciting enough for na = {}, nb = {}",
+                config.regressor.na, config.regressor.nb
+            ));
+        }
+        w
+    };
+    let assignment_loss: Vec<f64> = (0..t)
+        .map(|i| match assignment[i] {
+            Some(k) => observation_loss(
+                cands
+                    .thetas
+                    .index_axis(ndarray::Axis(0), selection.selected[keep[k]]),
+                reg.matrix.row(i),
+                reg.targets.row(i),
+                config.loss,
+            ),
+            None => config.select.outlier_cost.unwrap_or(f64::NAN),
+        })
+        .collect();
     let report = ArxReport {
+        assignment_loss,
         n_candidates: cands.len(),
         neighbours: cands.neighbours,
         selected_centres,
@@ -423,7 +460,7 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
         refinement_iterations,
         timings,
         selection,
-        warnings: Vec::new(),
+        warnings,
     };
     Ok((PwaModel::Arx(model), report))
 }
@@ -624,4 +661,26 @@ fn refine_partition(
             iterations: b.iterations,
         }
     }))
+}
+
+/// Condition number of the standardized regressor matrix (None if it has no row).
+fn regressor_condition(r: ArrayView2<f64>) -> Option<f64> {
+    let (t, m) = r.dim();
+    if t == 0 || m == 0 {
+        return None;
+    }
+    let x = Mat::<f64>::from_fn(t, m, |i, j| {
+        let col = r.column(j);
+        let mean = col.sum() / t as f64;
+        let sd = (col.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / t as f64).sqrt();
+        if sd > 0.0 {
+            (r[[i, j]] - mean) / sd
+        } else {
+            0.0
+        }
+    });
+    let sv = x.singular_values().ok()?;
+    let max = sv.iter().copied().fold(0.0, f64::max);
+    let min = sv.iter().copied().fold(f64::INFINITY, f64::min);
+    Some(if min > 0.0 { max / min } else { f64::INFINITY })
 }

@@ -299,6 +299,8 @@ pub struct SsReport {
     pub observations: Vec<(usize, usize)>,
     /// Output window w of the state estimate.
     pub window: usize,
+    /// Per observation: the loss of its eq.-9 candidate (the outlier cost for outliers).
+    pub assignment_loss: Vec<f64>,
     /// The selection (selected candidate rows, assignment, certificate).
     pub selection: Selection,
     /// Segment (trial, start) of each selected candidate, in mode order.
@@ -787,7 +789,48 @@ pub fn identify_ss(
         (None, None)
     };
 
+    let warnings = {
+        let mut w = Vec::new();
+        let mut counts = vec![0usize; s_modes];
+        for l in refit.labels.iter().flatten() {
+            counts[*l] += 1;
+        }
+        few_observations(&mut w, &counts, (2 * (n + p + 1)).max(n_obs / 100));
+        let (mut agree, mut total) = (0usize, 0usize);
+        for o in 0..n_obs {
+            if let (Some(l), Some(x), true) = (refit.labels[o], &states[o], refit.kept[o]) {
+                let (tr, t) = obs[o];
+                total += 1;
+                agree += usize::from(
+                    model.mode(ArrayView1::from(x.as_slice()), data.trials()[tr].u().row(t)) == l,
+                );
+            }
+        }
+        disagreement(&mut w, agree, total);
+        let segments = cands.len() + skipped;
+        if skipped * 10 > segments {
+            w.push(format!(
+                "{skipped} of {segments} segments could not be identified at order {n} (the input                  is not exciting enough for this order on segments of {} samples, or the order is                  too high); first: {}",
+                config.segment,
+                first_skip.clone().unwrap_or_default()
+            ));
+        }
+        w
+    };
+    let mut assignment_loss = vec![config.outlier_cost.unwrap_or(f64::NAN); n_obs];
+    {
+        let mut row = vec![0.0; n_obs];
+        for (i, &k) in selection.selected.iter().enumerate() {
+            loss.fill_row(k, &mut row);
+            for o in 0..n_obs {
+                if selection.assignment[o] == Some(i) {
+                    assignment_loss[o] = row[o];
+                }
+            }
+        }
+    }
     let report = SsReport {
+        assignment_loss,
         n_candidates: cands.len(),
         skipped_segments: skipped,
         first_skip_reason: first_skip,
@@ -813,9 +856,34 @@ pub fn identify_ss(
         partition_misclassification: pmis,
         matrix_free,
         seconds,
-        warnings: Vec::new(),
+        warnings,
     };
     Ok((model, report))
+}
+
+/// Warns about modes that end with fewer than `min` observations.
+pub(crate) fn few_observations(w: &mut Vec<String>, counts: &[usize], min: usize) {
+    for (i, &c) in counts.iter().enumerate() {
+        if c == 0 {
+            w.push(format!(
+                "mode {i} ends with no observation: its submodel is the selected candidate, not                  fitted to data; fewer modes may describe the data"
+            ));
+        } else if c < min {
+            w.push(format!(
+                "mode {i} ends with only {c} observations (fewer than {min}): its submodel and its                  region are poorly determined"
+            ));
+        }
+    }
+}
+
+/// Warns when the partition puts more than 5 % of the labelled observations in another mode.
+pub(crate) fn disagreement(w: &mut Vec<String>, agree: usize, total: usize) {
+    if total > 0 && (total - agree) * 20 > total {
+        w.push(format!(
+            "the partition disagrees with the assignment on {:.1} % of the observations: the              modes may not be separable by hyperplanes of this domain (try another partition              domain or number of modes)",
+            100.0 * (total - agree) as f64 / total as f64
+        ));
+    }
 }
 
 /// W (q x n, orthonormal columns): I when q = n, else the n principal directions of the
