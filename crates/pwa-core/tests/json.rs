@@ -130,3 +130,53 @@ fn partition_json_round_trip_and_version() {
         Err(CoreError::UnsupportedFormatVersion { found: 2, .. })
     ));
 }
+
+/// The recorded data columns and estimate window round-trip; files without them (written
+/// before they existed, like `fixtures/ss/two_mode_truth.json`) still load; a description that
+/// does not fit the model is rejected with the field named.
+#[test]
+fn recorded_data_columns_round_trip_and_old_files_load() {
+    let old = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../fixtures/ss/two_mode_truth.json");
+    let model = PwaModel::load_json(&old).unwrap();
+    assert!(model.data().is_none());
+    let PwaModel::StateSpace(ss) = &model else {
+        panic!("a state-space model")
+    };
+    assert_eq!(ss.estimate_window, None);
+    let cols = pwa_core::DataColumns {
+        inputs: vec!["u".into()],
+        outputs: vec!["y1".into(), "y2".into()],
+        trial: Some("trial".into()),
+        time: None,
+        dt: 0.005,
+    };
+    let with = PwaModel::StateSpace(ss.clone().with_estimate_window(3).unwrap())
+        .with_data(cols.clone())
+        .unwrap();
+    let json = with.to_json_string();
+    assert!(json.contains("\"inputs\"") && json.contains("\"estimate_window\": 3"));
+    let back = PwaModel::from_json_str(&json).unwrap();
+    assert_eq!(back, with);
+    assert_eq!(back.data(), Some(&cols));
+    // Without them the JSON is exactly what older versions wrote.
+    assert!(!model.to_json_string().contains("\"inputs\""));
+    let bad = pwa_core::DataColumns {
+        outputs: vec!["y1".into()],
+        ..cols.clone()
+    };
+    assert!(matches!(
+        model.clone().with_data(bad),
+        Err(CoreError::Shape { ref parameter, .. }) if parameter == "data.outputs"
+    ));
+    let bad_dt = pwa_core::DataColumns { dt: 0.0, ..cols };
+    assert!(matches!(
+        model.clone().with_data(bad_dt),
+        Err(CoreError::InvalidParameter { ref parameter, .. }) if parameter == "data.dt"
+    ));
+    // An estimate window that cannot observe the state.
+    let PwaModel::StateSpace(ss) = model else {
+        unreachable!()
+    };
+    assert!(ss.with_estimate_window(0).is_err());
+}

@@ -1,0 +1,124 @@
+//! State-space identification on generated systems (`pwa_ident::synth`) scored against their
+//! truth: the trimmed refit against plain least squares when the state resets at every switch,
+//! and a single-output system (q = 1 < n = 2). Small sizes for CI; `cargo xtask bench-ident`
+//! runs the large, many-seed versions.
+
+use pwa_ident::score::{eigenvalue_error, matching, misclassification};
+use pwa_ident::ss::{RefitSamples, SsConfig, identify_ss};
+use pwa_ident::synth::{SsDataSet, SsSpec, ss_data};
+use pwa_select::SelectStatus;
+
+/// Worst relative eigenvalue error over the true modes (modes matched on the training
+/// assignment) and the learned partition's misclassification of the test split.
+fn scores(set: &SsDataSet, config: &SsConfig) -> (f64, f64, pwa_ident::ss::SsReport) {
+    let (model, report) = identify_ss(&set.train, config).unwrap();
+    let truth: Vec<usize> = report
+        .observations
+        .iter()
+        .map(|&(tr, t)| set.train.trials()[tr].modes().unwrap()[t])
+        .collect();
+    let map = matching(&report.selection.assignment, &truth);
+    let mut eig = 0.0f64;
+    for j in 0..set.truth.n_modes() {
+        let i = map
+            .iter()
+            .position(|m| *m == Some(j))
+            .expect("every true mode is matched");
+        eig = eig.max(
+            eigenvalue_error(model.submodels[i].a.view(), set.truth.submodels[j].a.view()).unwrap(),
+        );
+    }
+    let est = model.estimate_states(&set.test, None).unwrap();
+    let modes: Vec<Option<usize>> = est.modes.iter().map(|&m| Some(m)).collect();
+    let tm: Vec<usize> = set
+        .test
+        .trials()
+        .iter()
+        .flat_map(|t| t.modes().unwrap().to_vec())
+        .collect();
+    (eig, misclassification(&modes, &tm), report)
+}
+
+/// With the state scaled by 0.6 at every switch, the steps whose interval holds a switch follow
+/// neither mode. The trimmed, iterated refit recovers both modes' eigenvalues to 2 %; plain
+/// least squares on every assigned observation (the refit of earlier versions) does not.
+#[test]
+fn trimmed_refit_is_not_biased_by_resets() {
+    for seed in [0u64, 3] {
+        let spec = SsSpec {
+            trials: 4,
+            samples: 150,
+            noise: 0.005,
+            reset: Some(0.6),
+            ..SsSpec::default()
+        };
+        let set = ss_data(&spec, seed).unwrap();
+        let config = SsConfig {
+            order: 2,
+            modes: 2,
+            segment: 15,
+            ..SsConfig::default()
+        };
+        let (eig, _, report) = scores(&set, &config);
+        assert!(
+            eig <= 0.02,
+            "seed {seed}: trimmed refit eigenvalue error {eig}"
+        );
+        assert!(report.kept.iter().any(|k| !k), "the resets are trimmed");
+        let plain = SsConfig {
+            refit_samples: RefitSamples::All,
+            reassign: false,
+            refit_iterations: 1,
+            ..config
+        };
+        let (eig_plain, _, _) = scores(&set, &plain);
+        assert!(
+            eig_plain > 0.02,
+            "seed {seed}: plain least squares eigenvalue error {eig_plain} (expected > 2 %)"
+        );
+    }
+}
+
+/// One output for two states, C shared, D differing by mode: the selection is certified, the
+/// eigenvalues within 5 % and the test split classified to within 2 points of the true
+/// partition applied to the same noisy outputs (state estimated by the true model).
+#[test]
+fn single_output_system_is_identified_and_certified() {
+    let spec = SsSpec {
+        outputs: 1,
+        trials: 8,
+        samples: 200,
+        noise: 0.005,
+        ..SsSpec::default()
+    };
+    let set = ss_data(&spec, 0).unwrap();
+    let config = SsConfig {
+        order: 2,
+        modes: 2,
+        segment: 30,
+        ..SsConfig::default()
+    };
+    let (eig, mis, report) = scores(&set, &config);
+    assert_eq!(report.window, 6, "default w = 3 ceil(n / q) for q < n");
+    assert_eq!(report.selection.status, SelectStatus::Optimal);
+    assert!(report.selection.gap <= 1e-6, "gap {}", report.selection.gap);
+    assert!(eig <= 0.05, "eigenvalue error {eig}");
+    let truth = set
+        .truth
+        .estimate_states(&set.test, Some(report.window))
+        .unwrap();
+    let tm: Vec<usize> = set
+        .test
+        .trials()
+        .iter()
+        .flat_map(|t| t.modes().unwrap().to_vec())
+        .collect();
+    let true_mis = misclassification(
+        &truth.modes.iter().map(|&m| Some(m)).collect::<Vec<_>>(),
+        &tm,
+    );
+    assert!(
+        mis <= 0.08 && mis <= true_mis + 0.02,
+        "test misclassification {mis} (true partition {true_mis})"
+    );
+}
