@@ -5,7 +5,9 @@
 //! k-d tree neighbours, rank-revealing fits), [`loss`] (the `N x T` loss matrix, parallel and
 //! deterministic), [`arx::identify`] (candidates -> losses -> selection -> assignment ->
 //! partition -> refit) and [`baseline`] (local least squares + k-means, for comparison).
-//! State-space form: [`subspace`] and [`ss`]. See `docs/pwarx.md`.
+//! State-space form: [`subspace`] and [`ss`]. [`synth`] generates seeded PWA systems with
+//! train/test splits and their truth, [`score`] scores a model against it (both used by the
+//! tests and `cargo xtask bench-ident`). See `docs/pwarx.md` and `docs/subspace.md`.
 //!
 //! ```
 //! use ndarray::Array2;
