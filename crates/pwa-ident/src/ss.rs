@@ -17,8 +17,17 @@
 //!    matrix-free through the same loss rows when `N T` is large).
 //! 4. **Common state basis** for the selected modes: output coordinates when q >= n,
 //!    otherwise alignment on the states at the switches (see `docs/subspace.md`).
-//! 5. **Refit** of every mode on its assigned observations (least squares on the
-//!    common-basis states), then the **partition** of `[x; u]` or `x` by [`pwa_partition`].
+//! 5. **Refit** of every mode by trimmed, iterated least squares (observations whose residual
+//!    is far above their mode's median are left out; in output coordinates D is estimated from
+//!    every step), alternating with a **reassignment** of the observations by a
+//!    switch-penalized segmentation over the refitted modes (`crates/pwa-ident/src/ss_refit.rs`).
+//! 6. **Partition** of `[x; u]` or `x` by [`pwa_partition`], learned from bracketed labels
+//!    (each state labelled by the sample intervals on both sides of it, so that a transition
+//!    inside an interval does not mislabel it) with confidence weights, then the PARC-style
+//!    relabel / re-learn alternation. Warnings (modes with very few observations, a partition
+//!    that disagrees with the labels, segments the input does not excite) go into the report.
+//!
+//! See `docs/subspace.md` for the reasons and the measured alternatives.
 
 use std::time::Instant;
 
