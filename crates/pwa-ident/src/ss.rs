@@ -17,19 +17,31 @@
 //!    matrix-free through the same loss rows when `N T` is large).
 //! 4. **Common state basis** for the selected modes: output coordinates when q >= n,
 //!    otherwise alignment on the states at the switches (see `docs/subspace.md`).
-//! 5. **Refit** of every mode on its assigned observations (least squares on the
-//!    common-basis states), then the **partition** of `[x; u]` or `x` by [`pwa_partition`].
+//! 5. **Refit** of every mode by trimmed, iterated least squares (observations whose residual
+//!    is far above their mode's median are left out; in output coordinates D is estimated from
+//!    every step), alternating with a **reassignment** of the observations by a
+//!    switch-penalized segmentation over the refitted modes (`crates/pwa-ident/src/ss_refit.rs`).
+//! 6. **Partition** of `[x; u]` or `x` by [`pwa_partition`], learned from bracketed labels
+//!    (each state labelled by the sample intervals on both sides of it, so that a transition
+//!    inside an interval does not mislabel it) with confidence weights, then the PARC-style
+//!    relabel / re-learn alternation. Warnings (modes with very few observations, a partition
+//!    that disagrees with the labels, segments the input does not excite) go into the report.
+//!
+//! See `docs/subspace.md` for the reasons and the measured alternatives.
 
 use std::time::Instant;
 
 use ndarray::{Array1, Array2, ArrayView1, ArrayView2, Axis, Slice};
-use pwa_core::{Dataset, Partition, PartitionDomain, PwaStateSpaceModel, StateSpaceSubmodel};
+use pwa_core::{
+    Dataset, Partition, PartitionDomain, PwaStateSpaceModel, StateSpaceSubmodel, WindowObserver,
+};
 use pwa_partition::SvmConfig;
 use pwa_select::{LossOracle, SelectConfig, SelectError, Selection, SolverChoice};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::IdentError;
+pub use crate::ss_refit::{PartitionSamples, RefitSamples};
 use crate::subspace::{
     SubspaceConfig, SubspaceFit, check_finite, identify_segment, lstsq, min_segment_len, to_faer,
     to_ndarray,
@@ -46,8 +58,11 @@ pub struct SsConfig {
     pub segment: usize,
     /// Step between the starts of consecutive segments (default 1; >= 1).
     pub stride: usize,
-    /// Output window w of the state estimate (default `None` = `ceil(n / q)`, the shortest
-    /// that makes the state observable; w = 1 is C's pseudo-inverse).
+    /// Output window w of the state estimate (default `None`: `ceil(n / q)`, the shortest
+    /// that makes the state observable, when q >= n (w = 1 is C's pseudo-inverse), and
+    /// `3 ceil(n / q)` when q < n: with a window just long enough to observe the state, the
+    /// loss has a single residual degree of freedom, the selection LP is fractional and slow
+    /// and eq. 9 is decided by noise; see `docs/subspace.md`).
     pub window: Option<usize>,
     /// Number of modes s (default 2; >= 1).
     pub modes: usize,
@@ -60,6 +75,44 @@ pub struct SsConfig {
     pub normalize_outputs: bool,
     /// Refit every selected mode on its assigned observations (default `true`).
     pub refit: bool,
+    /// Which observations the refit uses (default [`RefitSamples::Trimmed`]).
+    pub refit_samples: RefitSamples,
+    /// Observations whose residual under their mode exceeds this many times the mode's median
+    /// residual are trimmed from the refit and relabelled for the partition (default 10; > 1).
+    pub trim_factor: f64,
+    /// Trimmed-refit iterations (residuals re-decided after each refit; default 3; >= 1).
+    pub refit_iterations: usize,
+    /// Before every refit after the first, reassign the observations (outliers excepted) with
+    /// the refitted modes (default `true`): per trial, the mode sequence of least total loss
+    /// plus `switch_penalty` median losses per switch (eq. 9 when the penalty is 0).
+    pub reassign: bool,
+    /// Cost of a mode switch between consecutive observations in the reassignment, in median
+    /// losses (default 3; >= 0). Near a boundary where the modes' dynamics nearly agree,
+    /// eq. 9 decides each observation by noise; a switch penalty lets the evidence of the
+    /// neighbouring observations decide.
+    pub switch_penalty: f64,
+
+    /// Which observations the partition learns from (default [`PartitionSamples::Bracketed`]).
+    pub partition_samples: PartitionSamples,
+    /// Weigh each observation's hinge loss in the partition's SVM by the confidence of its
+    /// label: `min(1, (L_next - L_label) / (confidence_scale * median))`, where `L_next` is the
+    /// loss of the next-best mode and `median` the label's median loss (default `true`). Near
+    /// a boundary where the modes' dynamics nearly agree, eq. 9 labels are decided by noise;
+    /// they then barely pull on the separating surface.
+    pub confidence_weights: bool,
+    /// The loss margin, in median losses of the mode, that gives an observation full weight
+    /// (default 4; > 0).
+    pub confidence_scale: f64,
+    /// After the SVM, the PARC-style alternation of relabelling and re-learning the partition
+    /// (with the refitted modes fixed) while the model loss falls (default `true`; q >= n only:
+    /// with longer windows the labels describe windows, not samples). See `docs/subspace.md`.
+    pub partition_refinement: bool,
+    /// Weight gamma of the partition penalty in the alternation's relabelling (default 10; > 0).
+    pub refinement_gamma: f64,
+    /// Maximum alternations (default 30; >= 1).
+    pub refinement_iterations: usize,
+    /// Stop after this many alternations without a lower model loss (default 3; >= 1).
+    pub refinement_patience: usize,
     /// Solver of the selection (default `Auto`).
     pub solver: SolverChoice,
     /// Relative gap requested from the selection (default `1e-6`).
@@ -86,6 +139,18 @@ impl Default for SsConfig {
             partition_domain: PartitionDomain::StateInput,
             normalize_outputs: true,
             refit: true,
+            refit_samples: RefitSamples::Trimmed,
+            trim_factor: 10.0,
+            refit_iterations: 3,
+            reassign: true,
+            switch_penalty: 3.0,
+            partition_samples: PartitionSamples::Bracketed,
+            confidence_weights: true,
+            confidence_scale: 4.0,
+            partition_refinement: true,
+            refinement_gamma: 10.0,
+            refinement_iterations: 30,
+            refinement_patience: 3,
             solver: SolverChoice::Auto,
             gap_tolerance: 1e-6,
             dense_loss_limit: 64_000_000,
@@ -130,7 +195,9 @@ impl SsConfig {
             return bad("stride", "must be at least 1".into());
         }
         let min_w = n.div_ceil(q);
-        let window = self.window.unwrap_or(min_w);
+        let window = self
+            .window
+            .unwrap_or(if q >= n { min_w } else { 3 * min_w });
         if window < min_w {
             return bad(
                 "window",
@@ -154,6 +221,39 @@ impl SsConfig {
         })?;
         if self.dense_loss_limit == 0 {
             return bad("dense_loss_limit", "must be at least 1".into());
+        }
+        if !(self.trim_factor.is_finite() && self.trim_factor > 1.0) {
+            return bad(
+                "trim_factor",
+                format!("must be finite and > 1, got {}", self.trim_factor),
+            );
+        }
+        if !(self.confidence_scale.is_finite() && self.confidence_scale > 0.0) {
+            return bad(
+                "confidence_scale",
+                format!("must be finite and > 0, got {}", self.confidence_scale),
+            );
+        }
+        if !(self.switch_penalty.is_finite() && self.switch_penalty >= 0.0) {
+            return bad(
+                "switch_penalty",
+                format!("must be finite and >= 0, got {}", self.switch_penalty),
+            );
+        }
+        if !(self.refinement_gamma.is_finite() && self.refinement_gamma > 0.0) {
+            return bad(
+                "refinement_gamma",
+                format!("must be finite and > 0, got {}", self.refinement_gamma),
+            );
+        }
+        if self.refinement_iterations == 0 || self.refinement_patience == 0 {
+            return bad(
+                "refinement_iterations",
+                "refinement_iterations and refinement_patience must be at least 1".into(),
+            );
+        }
+        if self.refit_iterations == 0 {
+            return bad("refit_iterations", "must be at least 1".into());
         }
         self.svm.validate()?;
         Ok(Checked { n, p, q, window })
@@ -208,6 +308,8 @@ pub struct SsReport {
     pub observations: Vec<(usize, usize)>,
     /// Output window w of the state estimate.
     pub window: usize,
+    /// Per observation: the loss of its eq.-9 candidate (the outlier cost for outliers).
+    pub assignment_loss: Vec<f64>,
     /// The selection (selected candidate rows, assignment, certificate).
     pub selection: Selection,
     /// Segment (trial, start) of each selected candidate, in mode order.
@@ -218,8 +320,21 @@ pub struct SsReport {
     pub refitted: Vec<bool>,
     /// Per mode: eigenvalues (re, im) of the selected candidate's A, before the refit.
     pub candidate_eigenvalues: Vec<Vec<(f64, f64)>>,
-    /// Per observation: the estimated state in the common basis (None for outliers).
+    /// Per observation: the estimated state in the common basis (None for outliers), under the
+    /// final models and the partition's label (the assigned mode if the partition did not
+    /// learn from the observation).
     pub states: Vec<Option<Vec<f64>>>,
+    /// Per observation: its mode after the refit (eq. 9 with the refitted modes when
+    /// `reassign` is on, else the selection's assignment; None for outliers).
+    pub labels: Vec<Option<usize>>,
+    /// Per observation: kept by the refit's residual trim (false for outliers).
+    pub kept: Vec<bool>,
+    /// Per observation: the label the partition learned it with (None: not learned from).
+    pub partition_labels: Vec<Option<usize>>,
+    /// Per observation: the weight of its hinge loss in the partition's SVM.
+    pub partition_weights: Vec<f64>,
+    /// Alternations of the partition refinement that improved the model loss (0: none/off).
+    pub refinement_iterations: usize,
     /// Share of assigned observations the partition puts in another region.
     pub partition_training_misclassification: f64,
     /// Share of observations whose assigned mode differs from the ground truth, under the
@@ -231,6 +346,9 @@ pub struct SsReport {
     pub matrix_free: bool,
     /// Wall-clock seconds: candidates, loss matrix, selection, basis + refit, partition.
     pub seconds: [f64; 5],
+    /// Warnings about the result (see `docs/subspace.md`): modes with very few observations,
+    /// a partition that disagrees with the assignment, inputs not exciting enough.
+    pub warnings: Vec<String>,
 }
 
 /// The loss of state-space candidates over the observations of a dataset.
@@ -239,127 +357,25 @@ pub struct SsReport {
 pub struct SsLoss<'a> {
     trials: Vec<(ArrayView2<'a, f64>, ArrayView2<'a, f64>)>,
     observations: Vec<(usize, usize)>,
-    observers: Vec<Observer>,
+    observers: Vec<WindowObserver>,
+}
+
+/// The observer (window least-squares state estimate, pwa-core's) of a subspace fit.
+pub(crate) fn observer(
+    m: &SubspaceFit,
+    weights: &[f64],
     window: usize,
-}
-
-/// Precomputed per-candidate quantities of the state estimate (flat, row-major).
-struct Observer {
-    n: usize,
-    p: usize,
-    q: usize,
-    a: Vec<f64>,
-    b: Vec<f64>,
-    c: Vec<f64>,
-    d: Vec<f64>,
-    g: Vec<f64>,
-    h: Vec<f64>,
-    /// Per-output weights 1 / scale.
-    wy: Vec<f64>,
-    /// Weighted observability matrix over w + 1 samples, q (w + 1) x n.
-    obs: Vec<f64>,
-    /// Pseudo-inverse of its first q w rows, n x q w.
-    pinv: Vec<f64>,
-}
-
-impl Observer {
-    fn new(m: &SubspaceFit, wy: &[f64], window: usize) -> Result<Self, IdentError> {
-        let (n, p, q) = (m.a.nrows(), m.b.ncols(), m.c.nrows());
-        let rows = q * (window + 1);
-        let mut obs = Array2::<f64>::zeros((rows, n));
-        let mut cak = m.c.clone();
-        for j in 0..=window {
-            for r in 0..q {
-                for k in 0..n {
-                    obs[(j * q + r, k)] = cak[(r, k)] * wy[r];
-                }
-            }
-            cak = cak.dot(&m.a);
-        }
-        let top = to_faer(obs.slice_axis(Axis(0), Slice::from(..q * window)));
-        let eye = faer::Mat::<f64>::identity(q * window, q * window);
-        let (pinv, _) = lstsq(top.as_ref(), eye.as_ref(), 1e-12)?;
-        let flat = |a: &Array2<f64>| a.iter().copied().collect::<Vec<f64>>();
-        Ok(Self {
-            n,
-            p,
-            q,
-            a: flat(&m.a),
-            b: flat(&m.b),
-            c: flat(&m.c),
-            d: flat(&m.d),
-            g: m.g.to_vec(),
-            h: m.h.to_vec(),
-            wy: wy.to_vec(),
-            obs: flat(&obs),
-            pinv: to_ndarray(pinv.as_ref()).iter().copied().collect(),
-        })
-    }
-
-    fn scratch_len(&self, window: usize) -> usize {
-        2 * self.n + self.q * (window + 1) + self.n
-    }
-
-    /// Loss at time t of a trial and the state estimate (written to the end of scratch).
-    /// `scratch` has [`Self::scratch_len`] entries; nothing is allocated.
-    fn eval(
-        &self,
-        u: ArrayView2<'_, f64>,
-        y: ArrayView2<'_, f64>,
-        t: usize,
-        window: usize,
-        scratch: &mut [f64],
-    ) -> f64 {
-        let (n, p, q) = (self.n, self.p, self.q);
-        let (xf, rest) = scratch.split_at_mut(n);
-        let (xn, rest) = rest.split_at_mut(n);
-        let (res, xhat) = rest.split_at_mut(q * (window + 1));
-        xf.fill(0.0);
-        for j in 0..=window {
-            let ut = u.row(t + j);
-            let yt = y.row(t + j);
-            for r in 0..q {
-                let mut v = self.h[r];
-                for k in 0..n {
-                    v += self.c[r * n + k] * xf[k];
-                }
-                for k in 0..p {
-                    v += self.d[r * p + k] * ut[k];
-                }
-                res[j * q + r] = (yt[r] - v) * self.wy[r];
-            }
-            if j < window {
-                for r in 0..n {
-                    let mut v = self.g[r];
-                    for k in 0..n {
-                        v += self.a[r * n + k] * xf[k];
-                    }
-                    for k in 0..p {
-                        v += self.b[r * p + k] * ut[k];
-                    }
-                    xn[r] = v;
-                }
-                xf.copy_from_slice(xn);
-            }
-        }
-        let qw = q * window;
-        for r in 0..n {
-            let mut v = 0.0;
-            for k in 0..qw {
-                v += self.pinv[r * qw + k] * res[k];
-            }
-            xhat[r] = v;
-        }
-        let mut loss = 0.0;
-        for row in 0..q * (window + 1) {
-            let mut v = res[row];
-            for k in 0..n {
-                v -= self.obs[row * n + k] * xhat[k];
-            }
-            loss += v * v;
-        }
-        loss
-    }
+) -> Result<WindowObserver, IdentError> {
+    Ok(WindowObserver::from_parts(
+        m.a.view(),
+        m.b.view(),
+        m.c.view(),
+        m.d.view(),
+        m.g.view(),
+        m.h.view(),
+        window,
+        weights,
+    )?)
 }
 
 impl<'a> SsLoss<'a> {
@@ -380,13 +396,12 @@ impl<'a> SsLoss<'a> {
         }
         let observers = candidates
             .iter()
-            .map(|c| Observer::new(c, weights, window))
+            .map(|c| observer(c, weights, window))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
             trials,
             observations,
             observers,
-            window,
         })
     }
 
@@ -398,10 +413,10 @@ impl<'a> SsLoss<'a> {
     /// Fills one row (candidate k) of the loss matrix.
     pub fn fill_row(&self, k: usize, out: &mut [f64]) {
         let ob = &self.observers[k];
-        let mut scratch = vec![0.0; ob.scratch_len(self.window)];
+        let mut scratch = vec![0.0; ob.scratch_len()];
         for (o, &(tr, t)) in out.iter_mut().zip(&self.observations) {
             let (u, y) = self.trials[tr];
-            *o = ob.eval(u, y, t, self.window, &mut scratch);
+            *o = ob.eval(u, y, t, true, &mut scratch);
         }
     }
 
@@ -416,16 +431,6 @@ impl<'a> SsLoss<'a> {
             .enumerate()
             .for_each(|(k, row)| self.fill_row(k, row));
         m
-    }
-
-    /// State estimate of candidate k at observation index `obs` (in the candidate's basis).
-    fn state(&self, k: usize, obs: usize) -> Vec<f64> {
-        let ob = &self.observers[k];
-        let mut scratch = vec![0.0; ob.scratch_len(self.window)];
-        let (tr, t) = self.observations[obs];
-        let (u, y) = self.trials[tr];
-        ob.eval(u, y, t, self.window, &mut scratch);
-        scratch[scratch.len() - ob.n..].to_vec()
     }
 }
 
@@ -501,30 +506,6 @@ pub fn ss_candidates(
     Ok((cands, skipped, first))
 }
 
-/// Per-output scale: standard deviation over all samples of all trials (1 if constant).
-fn output_scales(data: &Dataset) -> Vec<f64> {
-    let q = data.n_outputs();
-    let mut sum = vec![0.0; q];
-    let mut sq = vec![0.0; q];
-    let mut cnt = 0.0;
-    for tr in data.trials() {
-        for row in tr.y().rows() {
-            for r in 0..q {
-                sum[r] += row[r];
-                sq[r] += row[r] * row[r];
-            }
-            cnt += 1.0;
-        }
-    }
-    (0..q)
-        .map(|r| {
-            let m = sum[r] / cnt;
-            let v = (sq[r] / cnt - m * m).max(0.0).sqrt();
-            if v > 1e-300 { v } else { 1.0 }
-        })
-        .collect()
-}
-
 /// A change of state coordinates x' = T x + o, applied to a submodel.
 fn transform(
     m: &SubspaceFit,
@@ -562,7 +543,7 @@ fn invert(m: &Array2<f64>) -> Result<Array2<f64>, IdentError> {
 }
 
 /// Least squares of the rows of `target` on `[features, 1]`: returns (M, o), target ~ M f + o.
-fn affine_lstsq(
+pub(crate) fn affine_lstsq(
     features: &Array2<f64>,
     target: &Array2<f64>,
 ) -> Result<(Array2<f64>, Array1<f64>, usize), IdentError> {
@@ -583,57 +564,7 @@ fn affine_lstsq(
     ))
 }
 
-/// Best agreement between estimated labels (None = outlier) and true labels over matchings
-/// of labels (exhaustive for up to 7 estimated modes, greedy beyond); returns the error rate.
-pub fn misclassification(est: &[Option<usize>], truth: &[usize]) -> f64 {
-    assert_eq!(est.len(), truth.len());
-    if est.is_empty() {
-        return 0.0;
-    }
-    let se = est.iter().flatten().max().map_or(0, |m| m + 1);
-    let st = truth.iter().max().map_or(0, |m| m + 1);
-    let mut counts = vec![vec![0usize; st]; se];
-    for (e, &t) in est.iter().zip(truth) {
-        if let Some(e) = e {
-            counts[*e][t] += 1;
-        }
-    }
-    let best = if se <= 7 {
-        best_matching(&counts, 0, &mut vec![false; st])
-    } else {
-        let mut used = vec![false; st];
-        let mut total = 0;
-        for row in &counts {
-            if let Some((j, &c)) = row
-                .iter()
-                .enumerate()
-                .filter(|(j, _)| !used[*j])
-                .max_by_key(|(_, c)| **c)
-            {
-                used[j] = true;
-                total += c;
-            }
-        }
-        total
-    };
-    1.0 - best as f64 / est.len() as f64
-}
-
-fn best_matching(counts: &[Vec<usize>], i: usize, used: &mut Vec<bool>) -> usize {
-    if i == counts.len() {
-        return 0;
-    }
-    // Mode i may also match no true label (when there are more estimated than true modes).
-    let mut best = best_matching(counts, i + 1, used);
-    for j in 0..used.len() {
-        if !used[j] {
-            used[j] = true;
-            best = best.max(counts[i][j] + best_matching(counts, i + 1, used));
-            used[j] = false;
-        }
-    }
-    best
-}
+pub use crate::score::misclassification;
 
 /// State-space PWA identification of `data` (see the module documentation).
 ///
@@ -665,12 +596,11 @@ pub fn identify_ss(
 
     // 2. Losses.
     let t0 = Instant::now();
-    let scales = if config.normalize_outputs {
-        output_scales(data)
+    let weights = if config.normalize_outputs {
+        pwa_core::estimate::output_weights(data)
     } else {
         vec![1.0; q]
     };
-    let weights: Vec<f64> = scales.iter().map(|s| 1.0 / s).collect();
     let fits: Vec<SubspaceFit> = cands.iter().map(|c| c.fit.clone()).collect();
     let loss = SsLoss::new(data, &fits, window, &weights)?;
     let n_obs = loss.observations().len();
@@ -733,8 +663,9 @@ pub fn identify_ss(
     }
     if aligned.iter().any(|a| !a) {
         align_by_switches(
-            &loss,
-            &selection,
+            &loss.trials,
+            &loss.observations,
+            &selection.assignment,
             &mut modes,
             &mut aligned,
             &mut alignment,
@@ -742,81 +673,29 @@ pub fn identify_ss(
             window,
         )?;
     }
-    let observers = modes
+    let output_coordinates: Vec<bool> = alignment
         .iter()
-        .map(|m| Observer::new(m, &weights, window))
-        .collect::<Result<Vec<_>, _>>()?;
-    let mut states: Vec<Option<Vec<f64>>> = vec![None; n_obs];
-    {
-        let est = SsLoss {
-            trials: loss.trials.clone(),
-            observations: loss.observations.clone(),
-            observers,
-            window,
-        };
-        states.par_iter_mut().enumerate().for_each(|(o, st)| {
-            if let Some(i) = assign[o] {
-                *st = Some(est.state(i, o));
-            }
-        });
-    }
-
-    // 4. Refit on the common-basis states.
+        .map(|a| *a == BasisAlignment::OutputCoordinates)
+        .collect();
     let obs = loss.observations();
-    let mut refitted = vec![false; s_modes];
-    if config.refit {
-        for i in 0..s_modes {
-            let mut feats = Vec::new();
-            let mut next = Vec::new();
-            let mut outs = Vec::new();
-            let mut ofeats = Vec::new();
-            for o in 0..n_obs {
-                if assign[o] != Some(i) {
-                    continue;
-                }
-                let (tr, t) = obs[o];
-                let x = states[o]
-                    .as_ref()
-                    .expect("assigned observations have states");
-                let u = data.trials()[tr].u();
-                let y = data.trials()[tr].y();
-                let f: Vec<f64> = x.iter().copied().chain(u.row(t).iter().copied()).collect();
-                outs.push(y.row(t).to_vec());
-                ofeats.push(f.clone());
-                if o + 1 < n_obs
-                    && obs[o + 1] == (tr, t + 1)
-                    && let Some(xn) = &states[o + 1]
-                {
-                    feats.push(f);
-                    next.push(xn.clone());
-                }
-            }
-            let d = n + p;
-            if feats.len() < 2 * (d + 1) {
-                continue;
-            }
-            let to2 =
-                |v: &Vec<Vec<f64>>, c: usize| Array2::from_shape_fn((v.len(), c), |(r, k)| v[r][k]);
-            let (mab, g, rank1) = affine_lstsq(&to2(&feats, d), &to2(&next, n))?;
-            let (mcd, h, rank2) = affine_lstsq(&to2(&ofeats, d), &to2(&outs, q))?;
-            if rank1 < d + 1 || rank2 < d + 1 {
-                continue;
-            }
-            modes[i] = SubspaceFit {
-                a: mab.slice_axis(Axis(1), Slice::from(..n)).to_owned(),
-                b: mab.slice_axis(Axis(1), Slice::from(n..)).to_owned(),
-                c: mcd.slice_axis(Axis(1), Slice::from(..n)).to_owned(),
-                d: mcd.slice_axis(Axis(1), Slice::from(n..)).to_owned(),
-                g,
-                h,
-                ..modes[i].clone()
-            };
-            refitted[i] = true;
-        }
-    }
+    let refit = crate::ss_refit::refit_and_label(
+        &crate::ss_refit::RefitData {
+            trials: &loss.trials,
+            observations: obs,
+            weights: &weights,
+            window,
+        },
+        modes,
+        assign,
+        &output_coordinates,
+        config,
+    )?;
+    let modes = refit.modes;
+    let refitted = refit.refitted;
+    let states = refit.states;
     seconds[3] = t2.elapsed().as_secs_f64();
 
-    // 5. Partition.
+    // 5. Partition, on the observations and labels the refit picked.
     let t3 = Instant::now();
     let dim = match config.partition_domain {
         PartitionDomain::StateInput => n + p,
@@ -824,22 +703,60 @@ pub fn identify_ss(
     };
     let mut feats = Vec::new();
     let mut labels = Vec::new();
+    let mut svm_weights = Vec::new();
+    let mut rows = Vec::new();
     for o in 0..n_obs {
-        if let (Some(i), Some(x)) = (assign[o], &states[o]) {
+        if let (Some(i), Some(x)) = (refit.partition_labels[o], &states[o]) {
+            rows.push(o);
             let (tr, t) = obs[o];
             feats.extend_from_slice(x);
             if dim > n {
                 feats.extend(data.trials()[tr].u().row(t).iter().copied());
             }
             labels.push(i);
+            svm_weights.push(refit.partition_weights[o]);
         }
     }
     let fx = Array2::from_shape_vec((labels.len(), dim), feats).expect("rows of equal length");
-    let (partition, train_mis) = if s_modes <= 1 {
+    let mut refinement_iterations = 0;
+    let (partition, train_mis) = if s_modes <= 1 || svm_weights.iter().all(|w| *w <= 0.0) {
         (Partition::single(dim), 0.0)
     } else {
-        let fit = pwa_partition::fit_partition(fx.view(), &labels, s_modes, &config.svm)?;
-        (fit.partition, fit.training_misclassification)
+        let fit = pwa_partition::fit_partition_weighted(
+            fx.view(),
+            &labels,
+            &svm_weights,
+            s_modes,
+            &config.svm,
+        )?;
+        let mut part = (fit.partition, fit.training_misclassification);
+        if config.partition_refinement && window / 2 == 0 {
+            // The PARC-style alternation (shared with the input/output form), with the modes
+            // fixed: the losses are the refit's.
+            let losses: Vec<Vec<f64>> = refit
+                .mode_losses
+                .iter()
+                .map(|v| rows.iter().map(|&o| v[o]).collect())
+                .collect();
+            let settings = crate::alternate::AlternateSettings {
+                gamma: config.refinement_gamma,
+                iterations: config.refinement_iterations,
+                patience: config.refinement_patience,
+                svm: &config.svm,
+            };
+            if let Some(b) = crate::alternate::alternate(
+                fx.view(),
+                losses,
+                &vec![1.0; rows.len()],
+                part.0.clone(),
+                &settings,
+                &mut |_| Ok(None),
+            )? {
+                part = (b.partition, b.training_misclassification);
+                refinement_iterations = b.iterations;
+            }
+        }
+        part
     };
     seconds[4] = t3.elapsed().as_secs_f64();
 
@@ -856,7 +773,8 @@ pub fn identify_ss(
             )
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let model = PwaStateSpaceModel::new(submodels, partition, config.partition_domain)?;
+    let model = PwaStateSpaceModel::new(submodels, partition, config.partition_domain)?
+        .with_estimate_window(window)?;
 
     // Ground truth, when every trial has it.
     let (mis, pmis) = if data.trials().iter().all(|t| t.modes().is_some()) {
@@ -880,7 +798,48 @@ pub fn identify_ss(
         (None, None)
     };
 
+    let warnings = {
+        let mut w = Vec::new();
+        let mut counts = vec![0usize; s_modes];
+        for l in refit.labels.iter().flatten() {
+            counts[*l] += 1;
+        }
+        few_observations(&mut w, &counts, (2 * (n + p + 1)).max(n_obs / 100));
+        let (mut agree, mut total) = (0usize, 0usize);
+        for o in 0..n_obs {
+            if let (Some(l), Some(x), true) = (refit.labels[o], &states[o], refit.kept[o]) {
+                let (tr, t) = obs[o];
+                total += 1;
+                agree += usize::from(
+                    model.mode(ArrayView1::from(x.as_slice()), data.trials()[tr].u().row(t)) == l,
+                );
+            }
+        }
+        disagreement(&mut w, agree, total);
+        let segments = cands.len() + skipped;
+        if skipped * 10 > segments {
+            w.push(format!(
+                "{skipped} of {segments} segments could not be identified at order {n} (the input                  is not exciting enough for this order on segments of {} samples, or the order is                  too high); first: {}",
+                config.segment,
+                first_skip.clone().unwrap_or_default()
+            ));
+        }
+        w
+    };
+    let mut assignment_loss = vec![config.outlier_cost.unwrap_or(f64::NAN); n_obs];
+    {
+        let mut row = vec![0.0; n_obs];
+        for (i, &k) in selection.selected.iter().enumerate() {
+            loss.fill_row(k, &mut row);
+            for o in 0..n_obs {
+                if selection.assignment[o] == Some(i) {
+                    assignment_loss[o] = row[o];
+                }
+            }
+        }
+    }
     let report = SsReport {
+        assignment_loss,
         n_candidates: cands.len(),
         skipped_segments: skipped,
         first_skip_reason: first_skip,
@@ -896,13 +855,44 @@ pub fn identify_ss(
         refitted,
         candidate_eigenvalues,
         states,
+        labels: refit.labels,
+        kept: refit.kept,
+        partition_labels: refit.partition_labels,
+        partition_weights: refit.partition_weights,
+        refinement_iterations,
         partition_training_misclassification: train_mis,
         misclassification: mis,
         partition_misclassification: pmis,
         matrix_free,
         seconds,
+        warnings,
     };
     Ok((model, report))
+}
+
+/// Warns about modes that end with fewer than `min` observations.
+pub(crate) fn few_observations(w: &mut Vec<String>, counts: &[usize], min: usize) {
+    for (i, &c) in counts.iter().enumerate() {
+        if c == 0 {
+            w.push(format!(
+                "mode {i} ends with no observation: its submodel is the selected candidate, not                  fitted to data; fewer modes may describe the data"
+            ));
+        } else if c < min {
+            w.push(format!(
+                "mode {i} ends with only {c} observations (fewer than {min}): its submodel and its                  region are poorly determined"
+            ));
+        }
+    }
+}
+
+/// Warns when the partition puts more than 5 % of the labelled observations in another mode.
+pub(crate) fn disagreement(w: &mut Vec<String>, agree: usize, total: usize) {
+    if total > 0 && (total - agree) * 20 > total {
+        w.push(format!(
+            "the partition disagrees with the assignment on {:.1} % of the observations: the              modes may not be separable by hyperplanes of this domain (try another partition              domain or number of modes)",
+            100.0 * (total - agree) as f64 / total as f64
+        ));
+    }
 }
 
 /// W (q x n, orthonormal columns): I when q = n, else the n principal directions of the
@@ -949,9 +939,10 @@ fn condition(m: &Array2<f64>) -> Result<f64, IdentError> {
 /// squares on their states at switches: at a switch from mode i (on [tau - w, tau - 1]) to
 /// mode j (on [tau, tau + w]), mode i's state at tau - w propagated w steps and mode j's
 /// state at tau estimate the same physical state (no reset).
-fn align_by_switches(
-    loss: &SsLoss<'_>,
-    sel: &Selection,
+pub(crate) fn align_by_switches(
+    trials: &[(ArrayView2<'_, f64>, ArrayView2<'_, f64>)],
+    obs: &[(usize, usize)],
+    assign: &[Option<usize>],
     modes: &mut [SubspaceFit],
     aligned: &mut [bool],
     alignment: &mut [BasisAlignment],
@@ -965,8 +956,6 @@ fn align_by_switches(
             .unwrap_or(0);
         aligned[r] = true;
     }
-    let obs = &loss.observations;
-    let assign = &sel.assignment;
     let n = modes[0].a.nrows();
     // Repeat until no further mode can be linked.
     loop {
@@ -1003,8 +992,8 @@ fn align_by_switches(
                 if !ok_before || !ok_after {
                     continue;
                 }
-                let xb = propagate(&modes[before], loss, o - window, window)?;
-                let xa = state_of(&modes[after], loss, o, window)?;
+                let xb = propagate(&modes[before], trials, obs, o - window, window)?;
+                let xa = state_of(&modes[after], trials, obs, o, window)?;
                 let (xr, xj) = if before_is_j { (xa, xb) } else { (xb, xa) };
                 xs_ref.push(xr);
                 xs_j.push(xj);
@@ -1032,29 +1021,31 @@ fn align_by_switches(
 /// State of model m at observation o (window estimate).
 fn state_of(
     m: &SubspaceFit,
-    loss: &SsLoss<'_>,
+    trials: &[(ArrayView2<'_, f64>, ArrayView2<'_, f64>)],
+    obs: &[(usize, usize)],
     o: usize,
     window: usize,
 ) -> Result<Vec<f64>, IdentError> {
     let q = m.c.nrows();
-    let ob = Observer::new(m, &vec![1.0; q], window)?;
-    let mut scratch = vec![0.0; ob.scratch_len(window)];
-    let (tr, t) = loss.observations[o];
-    let (u, y) = loss.trials[tr];
-    ob.eval(u, y, t, window, &mut scratch);
-    Ok(scratch[scratch.len() - ob.n..].to_vec())
+    let ob = observer(m, &vec![1.0; q], window)?;
+    let mut scratch = vec![0.0; ob.scratch_len()];
+    let (tr, t) = obs[o];
+    let (u, y) = trials[tr];
+    ob.eval(u, y, t, true, &mut scratch);
+    Ok(ob.state_in(&scratch).to_vec())
 }
 
 /// State of model m at observation o estimated there and propagated `steps` samples.
 fn propagate(
     m: &SubspaceFit,
-    loss: &SsLoss<'_>,
+    trials: &[(ArrayView2<'_, f64>, ArrayView2<'_, f64>)],
+    obs: &[(usize, usize)],
     o: usize,
     steps: usize,
 ) -> Result<Vec<f64>, IdentError> {
-    let mut x = Array1::from(state_of(m, loss, o, loss.window)?);
-    let (tr, t) = loss.observations[o];
-    let u = loss.trials[tr].0;
+    let mut x = Array1::from(state_of(m, trials, obs, o, steps)?);
+    let (tr, t) = obs[o];
+    let u = trials[tr].0;
     for k in 0..steps {
         x = m.a.dot(&x) + m.b.dot(&u.row(t + k)) + &m.g;
     }
