@@ -15,7 +15,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, SolverStatus, SupportedConeT};
 use rayon::prelude::*;
 
-use crate::lp::{LpSolution, primal_value, repair, repair_near, run_clarabel};
+use crate::lp::{LpSolution, primal_value, repair, repair_near, run_clarabel, unit_scale};
 use crate::master::{FEAS_TOL, Master};
 use crate::pruned::Pruned;
 use crate::{LpSolverError, SelectError};
@@ -150,7 +150,7 @@ fn master_clarabel(
         nzval.push(-1.0);
     }
     colptr.push(rowval.len());
-    let amat = CscMatrix::new(nrow, a + 1, colptr, rowval, nzval);
+    let mut amat = CscMatrix::new(nrow, a + 1, colptr, rowval, nzval);
     let pmat = CscMatrix::<f64>::zeros((a + 1, a + 1));
     let mut q = vec![0.0; a + 1];
     q[a] = 1.0;
@@ -159,6 +159,26 @@ fn master_clarabel(
         b[i] = c.rhs;
     }
     b[m] = -lb;
+    // Clarabel's tolerances are absolute at the scale of the data: far from 1, the cut and
+    // lower-bound rows are scaled by a power of two `c` to a largest magnitude in [1, 2)
+    // ([`unit_scale`]), which is the change of variable theta' = c theta; the multipliers are
+    // unchanged.
+    let big = cuts
+        .iter()
+        .flat_map(|cut| cut.g.iter().chain([&cut.rhs]))
+        .chain([&lb])
+        .fold(0.0, |x: f64, v| x.max(v.abs()));
+    let c = unit_scale(big);
+    if c != 1.0 {
+        for col in 0..a {
+            for p in amat.colptr[col]..amat.colptr[col + 1] {
+                if amat.rowval[p] < m {
+                    amat.nzval[p] *= c;
+                }
+            }
+        }
+        b[..=m].iter_mut().for_each(|x| *x *= c);
+    }
     b[r_ub..r_nn].iter_mut().for_each(|x| *x = 1.0);
     b[r_b] = s as f64;
     b[r_b + 1] = -1.0;
@@ -176,7 +196,7 @@ fn master_clarabel(
         })?;
     let sol = run_clarabel(&pmat, &q, &amat, &b, &cones, settings, "master LP")?;
     let mu: Vec<f64> = sol.z[..m].iter().map(|&z| z.max(0.0)).collect();
-    Ok((sol.x[..a].to_vec(), sol.x[a], mu, sol.z[m].max(0.0)))
+    Ok((sol.x[..a].to_vec(), sol.x[a] / c, mu, sol.z[m].max(0.0)))
 }
 
 /// Solves the pruned restricted LP of [`crate::lp::solve_lp`] (same arguments) by cutting planes,

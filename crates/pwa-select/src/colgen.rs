@@ -209,6 +209,8 @@ pub(crate) fn solve_lp(
         use_ipm |= may_switch && a > CUT_MAX_ACTIVE && a * a > pr.pairs();
         let fast = match cfg.restricted_solver {
             _ if use_ipm => ipm::solve_restricted(&rows, a, t, s, rho, &pr, r_tol),
+            // A master LP that Clarabel cannot solve either (badly scaled cuts) is a stall:
+            // the interior point, then Clarabel on the restricted LP itself, take the round.
             RestrictedSolver::CuttingPlane => bundle::solve_restricted(
                 &rows,
                 a,
@@ -221,7 +223,8 @@ pub(crate) fn solve_lp(
                 cut_limit,
                 r_tol,
                 true,
-            )?,
+            )
+            .unwrap_or(None),
             _ => None,
         };
         let sol = match fast {

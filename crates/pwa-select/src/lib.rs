@@ -219,7 +219,8 @@ pub struct Selection {
     /// Selected candidate (row) indices, sorted, at most `s`.
     pub selected: Vec<usize>,
     /// Per observation: index into `selected` of the selected candidate with the least loss
-    /// (eq. 9; ties to the first), or `None` when the outlier cost is lower (an outlier).
+    /// (eq. 9; ties to the first), or `None` when the outlier cost is lower or equal (an
+    /// outlier).
     pub assignment: Vec<Option<usize>>,
     /// Cost of the integer solution: `sum_t min(min_{k in selected} L_kt, rho)`.
     pub integer_cost: f64,
@@ -296,8 +297,25 @@ pub enum SelectError {
         /// Number of observations.
         cols: usize,
     },
-    /// A loss is NaN or infinite.
-    #[error("non-finite loss {value} at row {row}, column {col} (0-based)")]
+    /// The loss matrix is too large to index: more than `u32::MAX` candidates, or more
+    /// entries than a buffer can hold.
+    #[error(
+        "loss matrix of {rows} candidates x {cols} observations is too large (at most {} \
+         candidates, and rows x columns x 8 bytes must fit in memory)",
+        u32::MAX
+    )]
+    TooLarge {
+        /// Number of candidates.
+        rows: usize,
+        /// Number of observations.
+        cols: usize,
+    },
+    /// A loss is NaN or infinite (the first in row-major order is named). An infinite loss is
+    /// not read as "cannot explain": give a large finite loss, or an outlier cost, instead.
+    #[error(
+        "loss {value} at row {row}, column {col} (0-based: candidate {row}, observation {col}) \
+         is not finite: every loss must be a finite number"
+    )]
     NonFiniteLoss {
         /// Candidate (row) index, 0-based.
         row: usize,
@@ -306,8 +324,8 @@ pub enum SelectError {
         /// The offending value.
         value: f64,
     },
-    /// The LP solver failed.
-    #[error("LP solver failed: {0}")]
+    /// The LP solver failed (its error is the [`std::error::Error::source`]).
+    #[error("LP solver failed")]
     Solver(#[from] LpSolverError),
 }
 

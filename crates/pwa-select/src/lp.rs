@@ -147,9 +147,14 @@ pub(crate) fn solve_lp(
             what: "Clarabel",
             source,
         })?;
+    // Clarabel's tolerances are absolute at the scale of the data: far from 1, it is given the
+    // costs scaled by a power of two to a largest magnitude in [1, 2) ([`unit_scale`]), and
+    // its duals are scaled back.
+    let c = unit_scale(q.iter().fold(0.0, |m: f64, x| m.max(x.abs())));
+    q.iter_mut().for_each(|x| *x *= c);
     let sol = run_clarabel(&pmat, &q, &amat, &b, &cones, settings, "Clarabel")?;
     let status = sol.status;
-    let v: Vec<f64> = sol.z[..t].iter().map(|&z| -z).collect();
+    let v: Vec<f64> = sol.z[..t].iter().map(|&z| -z / c).collect();
     let y_raw = &sol.x[nz..nz + a];
     let y = repair(y_raw, s, rho.is_some());
     let mut order = Vec::with_capacity(a);
@@ -164,6 +169,21 @@ pub(crate) fn solve_lp(
         iterations: sol.iterations as usize,
         master_fallbacks: 0,
     })
+}
+
+/// For Clarabel, whose tolerances are absolute at the scale of its data: the power of two that
+/// scales a largest magnitude `m` outside `[2^-20, 2^20]` into `[1, 2)`, else 1 (within that
+/// range Clarabel is accurate, and its results are left as they were). The exponent is clamped
+/// to +-1000, so the factor is always a finite normal number.
+pub(crate) fn unit_scale(m: f64) -> f64 {
+    if m == 0.0 || !m.is_finite() {
+        return 1.0;
+    }
+    let e = m.log2().floor() as i32;
+    if (-20..=20).contains(&e) {
+        return 1.0;
+    }
+    2f64.powi((-e).clamp(-1000, 1000))
 }
 
 /// Makes `y` exactly feasible: `0 <= y <= 1`, `sum y <= s`, and (without outlier candidate)

@@ -34,18 +34,21 @@ pub fn select_matrix_free(
     solve(Source::Oracle(oracle), config)
 }
 
-fn check_finite(src: &Source<'_>, passes: &mut usize) -> Result<(), SelectError> {
+/// Checks that every loss is finite (naming the first bad one, row-major) and returns the
+/// largest magnitude of the losses.
+fn scan(src: &Source<'_>, passes: &mut usize) -> Result<f64, SelectError> {
     let n = src.n();
-    let mut bad = vec![0.0; n];
-    src.pass(1, &mut bad, |_, row, o| {
+    let mut per_row = vec![0.0; 2 * n];
+    src.pass(2, &mut per_row, |_, row, o| {
         o[0] = row
             .iter()
             .position(|x| !x.is_finite())
             .map_or(-1.0, |c| c as f64);
+        o[1] = row.iter().fold(0.0, |m: f64, x| m.max(x.abs()));
     });
     *passes += 1;
-    if let Some(k) = bad.iter().position(|&c| c >= 0.0) {
-        let col = bad[k] as usize;
+    if let Some(k) = (0..n).find(|&k| per_row[2 * k] >= 0.0) {
+        let col = per_row[2 * k] as usize;
         let mut row = vec![0.0; src.t()];
         src.fetch_row(k, &mut row);
         return Err(SelectError::NonFiniteLoss {
@@ -54,7 +57,57 @@ fn check_finite(src: &Source<'_>, passes: &mut usize) -> Result<(), SelectError>
             value: row[col],
         });
     }
-    Ok(())
+    Ok((0..n).fold(0.0, |m: f64, k| m.max(per_row[2 * k + 1])))
+}
+
+/// Losses (and the outlier cost) above `2^SCALE_MAX_EXP` in magnitude are scaled down by a
+/// power of two to below `2^(SCALE_MAX_EXP + 1)`: sums over observations, and Clarabel's
+/// squares, must not overflow. Below `2^-SCALE_MAX_EXP` they are scaled up to about 1, so that
+/// relative gaps and the solvers' tolerances mean what they do at ordinary scales. Scaling by a
+/// power of two is exact (up to the losses it takes below the smallest subnormal, when scaling
+/// down a matrix whose entries span more than ~900 decades); results are scaled back.
+const SCALE_MAX_EXP: i32 = 100;
+
+/// The power-of-two factor applied to every loss and to `rho` for the largest magnitude `m`
+/// (1 when `m` is in range or zero).
+fn scale_factor(m: f64) -> f64 {
+    if m == 0.0 || !m.is_finite() {
+        return 1.0;
+    }
+    let e = m.log2().floor() as i32;
+    if e > SCALE_MAX_EXP {
+        2f64.powi(SCALE_MAX_EXP - e)
+    } else if e < -SCALE_MAX_EXP {
+        // At most 2^1000: a power of two representable in f64 (the smallest loss is 2^-1074).
+        2f64.powi((-e).min(1000))
+    } else {
+        1.0
+    }
+}
+
+/// A source whose losses are those of `inner` times `factor`.
+struct Scaled<'a> {
+    inner: Source<'a>,
+    factor: f64,
+}
+
+impl LossOracle for Scaled<'_> {
+    fn n_candidates(&self) -> usize {
+        self.inner.n()
+    }
+
+    fn n_observations(&self) -> usize {
+        self.inner.t()
+    }
+
+    fn fill_rows(&self, candidates: std::ops::Range<usize>, out: &mut [f64]) {
+        let t = self.inner.t();
+        for (i, k) in candidates.enumerate() {
+            let row = &mut out[i * t..(i + 1) * t];
+            self.inner.fetch_row(k, row);
+            row.iter_mut().for_each(|x| *x *= self.factor);
+        }
+    }
 }
 
 fn solve(src: Source<'_>, cfg: &SelectConfig) -> Result<Selection, SelectError> {
@@ -73,8 +126,76 @@ pub(crate) fn solve_with_dual(
     if n == 0 || t == 0 {
         return Err(SelectError::Empty { rows: n, cols: t });
     }
+    // Indices of candidates are stored as u32 in the restricted LPs; n * t must be a size.
+    let bytes = n
+        .checked_mul(t)
+        .and_then(|e| e.checked_mul(size_of::<f64>()));
+    if n > u32::MAX as usize || bytes.is_none_or(|b| b > isize::MAX as usize) {
+        return Err(SelectError::TooLarge { rows: n, cols: t });
+    }
     let mut passes = 0;
-    check_finite(&src, &mut passes)?;
+    let m = scan(&src, &mut passes)?.max(cfg.outlier_cost.unwrap_or(0.0));
+    let factor = scale_factor(m);
+    if factor == 1.0 {
+        return solve_scaled(src, cfg, start, passes);
+    }
+    let scaled = Scaled { inner: src, factor };
+    let orig_rho = cfg.outlier_cost;
+    let mut cfg = cfg.clone();
+    // (A rho that underflows stays positive: within the rounding `delta` below.)
+    cfg.outlier_cost = cfg
+        .outlier_cost
+        .map(|r| (r * factor).max(f64::from_bits(1)));
+    let (mut sel, mut v) = solve_scaled(Source::Oracle(&scaled), &cfg, start, 0)?;
+    // Back to the caller's scale. The scaling is exact, except that scaling down rounds each
+    // loss (and rho) by at most `delta` (half the smallest subnormal, in the caller's units)
+    // where it underflows; every observation's LP cost moves by at most `delta` with them. The
+    // assignment and the integer cost are recomputed on the caller's losses (ties created by
+    // underflow must not decide eq. 9); a cost beyond f64::MAX is +inf.
+    let back = 1.0 / factor;
+    let delta = if factor < 1.0 {
+        t as f64 * (f64::from_bits(1) * 0.5 * back)
+    } else {
+        0.0
+    };
+    let st = IntegerState::new(&src, sel.selected.clone(), orig_rho);
+    passes += sel.passes;
+    sel.integer_cost = st.cost;
+    sel.assignment = st.assignment();
+    sel.lower_bound = (sel.lower_bound * back - delta).min(st.cost);
+    sel.integer_bound = (sel.integer_bound * back - delta)
+        .max(sel.lower_bound)
+        .min(st.cost);
+    sel.lp_objective = (sel.lp_objective * back + delta).min(st.cost);
+    sel.gap = rel(sel.integer_cost - sel.integer_bound, sel.integer_cost);
+    sel.lp_gap = rel(sel.lp_objective - sel.lower_bound, sel.lp_objective);
+    sel.status = status(
+        sel.gap,
+        sel.lp_gap,
+        cfg.gap_tolerance,
+        sel.status == SelectStatus::IntegerLimit,
+    );
+    sel.lp_fractional &= sel.lp_objective < sel.integer_cost;
+    v.iter_mut().for_each(|x| *x *= back);
+    sel.solver = format!(
+        "{}; losses scaled by 2^{} (their largest magnitude is {m:e})",
+        sel.solver,
+        factor.log2()
+    );
+    sel.passes = passes;
+    sel.seconds = start.elapsed().as_secs_f64();
+    Ok((sel, v))
+}
+
+/// [`solve_with_dual`] on a source whose losses are in range (see [`SCALE_MAX_EXP`]), checked
+/// finite already (`passes` so far).
+fn solve_scaled(
+    src: Source<'_>,
+    cfg: &SelectConfig,
+    start: Instant,
+    mut passes: usize,
+) -> Result<(Selection, Vec<f64>), SelectError> {
+    let (n, t) = (src.n(), src.t());
     let (s, rho, tol) = (cfg.modes, cfg.outlier_cost, cfg.gap_tolerance);
 
     if s >= n {
@@ -120,40 +241,37 @@ pub(crate) fn solve_with_dual(
     }
 
     let mut count = RoundCounts::default();
-    let (root, solver_name) = match choice {
-        SolverChoice::Exact => {
-            let mut rows = vec![0.0; n * t];
-            for k in 0..n {
-                src.fetch_row(k, &mut rows[k * t..(k + 1) * t]);
-            }
-            passes += 1;
-            let pr = Pruned::new(&rows, n, t, rho, &vec![n; t]);
-            let sol = lp::solve_lp(&rows, n, t, s, rho, &pr)?;
-            drop(rows);
-            let mut v = sol.v;
-            let mut g = vec![0.0; n];
-            let bound = source::dual_bound(&src, &mut v, rho, s, &mut g, &mut Vec::new());
-            passes += 1;
-            let name = format!("exact (clarabel: {:?})", sol.status);
-            let run = LpRun {
-                primal: sol.primal,
-                bound,
-                y: sol.y,
-                active: (0..n).collect(),
-                fractional: sol.fractional,
-                v,
-                gains: g,
-                iterations: sol.iterations,
-            };
-            (run, Some(name))
+    let exact = if choice == SolverChoice::Exact {
+        match solve_exact(&src, s, rho, &mut passes) {
+            Ok(run) => Some(run),
+            // Clarabel can fail on a badly scaled LP (losses spanning many decades): under
+            // `Auto` the dedicated solver takes over, asked for explicitly it is an error.
+            Err(SelectError::Solver(_)) if cfg.solver == SolverChoice::Auto => None,
+            Err(e) => return Err(e),
         }
-        // Column generation over candidates, starting from the integer solution.
-        _ => {
+    } else {
+        None
+    };
+    let choice = if exact.is_some() {
+        SolverChoice::Exact
+    } else {
+        SolverChoice::Dedicated
+    };
+    let (root, solver_name) = match exact {
+        Some((run, name)) => (run, Some(name)),
+        // Column generation over candidates, starting from the integer solution (or, when it
+        // is empty because no candidate beats the outlier cost, from any one candidate).
+        None => {
+            let start = if st.selected.is_empty() {
+                vec![0]
+            } else {
+                st.selected.clone()
+            };
             let run = colgen::solve_lp(
                 &src,
                 cfg,
                 &Node::root(n, s),
-                st.selected.clone(),
+                start,
                 &[],
                 st.cost,
                 None,
@@ -256,11 +374,59 @@ pub(crate) fn solve_with_dual(
     Ok((sel, dual))
 }
 
+/// The LP over all candidates by Clarabel, certified by the bound of its duals; with the
+/// solver's description.
+fn solve_exact(
+    src: &Source<'_>,
+    s: usize,
+    rho: Option<f64>,
+    passes: &mut usize,
+) -> Result<(LpRun, String), SelectError> {
+    let (n, t) = (src.n(), src.t());
+    let mut rows = vec![0.0; n * t];
+    for k in 0..n {
+        src.fetch_row(k, &mut rows[k * t..(k + 1) * t]);
+    }
+    *passes += 1;
+    let pr = Pruned::new(&rows, n, t, rho, &vec![n; t]);
+    let sol = lp::solve_lp(&rows, n, t, s, rho, &pr)?;
+    drop(rows);
+    let mut v = sol.v;
+    let mut g = vec![0.0; n];
+    let bound = source::dual_bound(src, &mut v, rho, s, &mut g, &mut Vec::new());
+    *passes += 1;
+    let name = format!("exact (clarabel: {:?})", sol.status);
+    let run = LpRun {
+        primal: sol.primal,
+        bound,
+        y: sol.y,
+        active: (0..n).collect(),
+        fractional: sol.fractional,
+        v,
+        gains: g,
+        iterations: sol.iterations,
+    };
+    Ok((run, name))
+}
+
 /// What the branch-and-bound proved (or the LP bound, when it did not run).
 struct Integer {
     bound: f64,
     nodes: usize,
     stop: Option<branch::Stop>,
+}
+
+/// How a solve ended, from its gaps and whether the branch-and-bound stopped at a limit.
+fn status(gap: f64, lp_gap: f64, tol: f64, at_limit: bool) -> SelectStatus {
+    if gap <= tol {
+        SelectStatus::Optimal
+    } else if lp_gap > tol {
+        SelectStatus::GapNotReached
+    } else if at_limit {
+        SelectStatus::IntegerLimit
+    } else {
+        SelectStatus::LpOptimal
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -288,15 +454,7 @@ fn finish(
     let integer_bound = integer.bound.max(lower_bound).min(integer_cost);
     let gap = rel(integer_cost - integer_bound, integer_cost);
     let lp_gap = rel(lp_objective - lower_bound, lp_objective);
-    let status = if gap <= tol {
-        SelectStatus::Optimal
-    } else if lp_gap > tol {
-        SelectStatus::GapNotReached
-    } else if integer.stop.is_some() {
-        SelectStatus::IntegerLimit
-    } else {
-        SelectStatus::LpOptimal
-    };
+    let status = status(gap, lp_gap, tol, integer.stop.is_some());
     Selection {
         assignment: st.assignment(),
         selected: st.selected,
