@@ -3,7 +3,6 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use ndarray::{Array2, ShapeBuilder};
 use pwa_select::{SelectConfig, SolverChoice};
 
 /// Arguments of `pwa select`.
@@ -32,9 +31,9 @@ pub struct SelectArgs {
     pub output: Option<PathBuf>,
 }
 
-/// Runs `pwa select`.
+/// Runs `pwa select`: every option and the output path are checked before the loss file is
+/// read, so that a mistake costs no computation and never overwrites the input.
 pub fn run(args: SelectArgs) -> anyhow::Result<()> {
-    let loss = read_loss(&args.loss)?;
     let config = SelectConfig {
         modes: args.modes,
         outlier_cost: args.outlier_cost,
@@ -46,6 +45,22 @@ pub fn run(args: SelectArgs) -> anyhow::Result<()> {
         },
         ..SelectConfig::default()
     };
+    config.validate().map_err(|e| match e {
+        pwa_select::SelectError::InvalidConfig { parameter, reason } => {
+            let flag = match parameter {
+                "modes" => "--modes",
+                "outlier_cost" => "--outlier-cost",
+                "gap_tolerance" => "--gap",
+                other => other,
+            };
+            anyhow::anyhow!("invalid {flag}: {reason}")
+        }
+        other => other.into(),
+    })?;
+    if let Some(out) = &args.output {
+        check_output(out, &args.loss)?;
+    }
+    let loss = pwa_core::load_matrix(&args.loss)?;
     let sel = pwa_select::select(loss.view(), &config)
         .with_context(|| format!("selecting from {}", args.loss.display()))?;
     println!(
@@ -73,144 +88,57 @@ pub fn run(args: SelectArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn read_loss(path: &Path) -> anyhow::Result<Array2<f64>> {
-    let is_npy = path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("npy"));
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    if is_npy {
-        read_npy(&bytes).with_context(|| format!("{}", path.display()))
-    } else {
-        read_csv(&bytes).with_context(|| format!("{}", path.display()))
-    }
-}
-
-/// Parses a `.npy` file holding a 2-D little-endian f64 array (format versions 1, 2 and 3).
-pub fn read_npy(bytes: &[u8]) -> anyhow::Result<Array2<f64>> {
-    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
-        bail!("not a .npy file (missing the \\x93NUMPY magic)");
-    }
-    let major = bytes[6];
-    let (hlen, start) = match major {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 => {
-            if bytes.len() < 12 {
-                bail!(".npy header truncated");
-            }
-            (
-                u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-                12,
-            )
-        }
-        v => bail!("unsupported .npy format version {v}"),
-    };
-    let header = bytes
-        .get(start..start + hlen)
-        .context(".npy header truncated")?;
-    let header = std::str::from_utf8(header).context(".npy header is not text")?;
-    let field = |name: &str| -> anyhow::Result<&str> {
-        let key = format!("'{name}'");
-        let i = header
-            .find(&key)
-            .with_context(|| format!(".npy header has no {key}: {header}"))?;
-        let rest = header[i + key.len()..].trim_start();
-        rest.strip_prefix(':')
-            .map(str::trim_start)
-            .with_context(|| format!(".npy header: no ':' after {key}"))
-    };
-    let descr = field("descr")?;
-    let descr = descr
-        .split(['\'', '"'])
-        .nth(1)
-        .context(".npy header: unreadable descr")?;
-    if descr != "<f8" && descr != "f8" {
-        bail!(".npy dtype is '{descr}', expected little-endian float64 '<f8'");
-    }
-    let fortran = field("fortran_order")?;
-    let fortran = if fortran.starts_with("True") {
-        true
-    } else if fortran.starts_with("False") {
-        false
-    } else {
-        bail!(".npy header: unreadable fortran_order");
-    };
-    let shape = field("shape")?;
-    let inner = shape
-        .strip_prefix('(')
-        .and_then(|s| s.split(')').next())
-        .context(".npy header: unreadable shape")?;
-    let dims: Vec<usize> = inner
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse::<usize>())
-        .collect::<Result<_, _>>()
-        .context(".npy header: unreadable shape")?;
-    if dims.len() != 2 {
+/// Refuses an output that is the input file (also through a symbolic link) or a directory,
+/// and checks that it can be written, before any work: an existing file is opened for writing
+/// without truncating it, a new one is created and removed again.
+fn check_output(out: &Path, input: &Path) -> anyhow::Result<()> {
+    if same_file(out, input) {
         bail!(
-            ".npy array has {} dimensions (shape {dims:?}), expected a 2-D matrix N x T",
-            dims.len()
+            "-o {} is the loss file itself: refusing to overwrite an input",
+            out.display()
         );
     }
-    let (n, t) = (dims[0], dims[1]);
-    let data = &bytes[start + hlen..];
-    let want = n.checked_mul(t).and_then(|x| x.checked_mul(8));
-    if want != Some(data.len()) {
-        bail!(
-            ".npy data has {} bytes, shape ({n}, {t}) of f64 needs {}",
-            data.len(),
-            n * t * 8
-        );
+    if out.is_dir() {
+        bail!("-o {} is a directory, not a file", out.display());
     }
-    let values: Vec<f64> = data
-        .chunks_exact(8)
-        .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
-        .collect();
-    let shape = if fortran {
-        (n, t).f()
-    } else {
-        (n, t).into_shape_with_order()
-    };
-    Ok(Array2::from_shape_vec(shape, values)?)
+    let existed = out.exists();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(out)
+        .with_context(|| format!("-o {} cannot be written", out.display()))?;
+    if !existed {
+        std::fs::remove_file(out)
+            .with_context(|| format!("-o {}: cannot remove the probe file", out.display()))?;
+    }
+    Ok(())
 }
 
-/// Parses a CSV of numbers (no header): one row per candidate, one column per observation.
-pub fn read_csv(bytes: &[u8]) -> anyhow::Result<Array2<f64>> {
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .flexible(true)
-        .trim(csv::Trim::All)
-        .from_reader(bytes);
-    let mut values = Vec::new();
-    let mut cols = None;
-    let mut rows = 0;
-    for (i, rec) in reader.records().enumerate() {
-        let rec = rec.with_context(|| format!("row {}", i + 1))?;
-        if rec.len() == 1 && rec[0].is_empty() {
-            continue;
-        }
-        match cols {
-            None => cols = Some(rec.len()),
-            Some(c) if c != rec.len() => {
-                bail!("row {} has {} columns, row 1 has {c}", i + 1, rec.len())
-            }
-            _ => {}
-        }
-        for (j, field) in rec.iter().enumerate() {
-            let x: f64 = field.parse().map_err(|_| {
-                anyhow::anyhow!("row {}, column {}: '{field}' is not a number", i + 1, j + 1)
-            })?;
-            if !x.is_finite() {
-                bail!(
-                    "row {}, column {}: loss '{field}' is not finite",
-                    i + 1,
-                    j + 1
-                );
-            }
-            values.push(x);
-        }
-        rows += 1;
+/// Whether `a` and `b` name the same file: equal canonical paths (symbolic links resolved),
+/// or on Unix the same device and inode (hard links). A path that does not exist yet is
+/// compared through its canonical parent directory.
+fn same_file(a: &Path, b: &Path) -> bool {
+    let canonical = |p: &Path| -> Option<PathBuf> {
+        p.canonicalize().ok().or_else(|| {
+            let parent = match p.parent() {
+                Some(d) if !d.as_os_str().is_empty() => d.canonicalize().ok()?,
+                _ => std::env::current_dir().ok()?,
+            };
+            Some(parent.join(p.file_name()?))
+        })
+    };
+    if let (Some(x), Some(y)) = (canonical(a), canonical(b))
+        && x == y
+    {
+        return true;
     }
-    let cols = cols.context("the CSV file has no rows")?;
-    Ok(Array2::from_shape_vec((rows, cols), values)?)
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        if let (Ok(x), Ok(y)) = (std::fs::metadata(a), std::fs::metadata(b)) {
+            return x.dev() == y.dev() && x.ino() == y.ino();
+        }
+    }
+    false
 }

@@ -150,17 +150,23 @@ fn bad_inputs_exit_2_with_one_line() {
         expect_error(&a, needle);
     };
     run(s("nan.csv", "1"), "row 2, column 2");
-    run(s("text.csv", "1"), "row 2, column 2: 'x' is not a number");
-    run(s("ragged.csv", "1"), "row 2 has 2 columns");
-    run(s("missing.csv", "1"), "reading");
+    run(s("text.csv", "1"), "row 2, column 2: \"x\" is not a number");
+    run(s("ragged.csv", "1"), "row 2: 2 fields, row 1 has 3");
+    run(
+        s("missing.csv", "1"),
+        "missing.csv: cannot read or write: No such file",
+    );
     run(s("ok.csv", "0"), "modes");
     run(s("i4.npy", "1"), "dtype is '<i4'");
     run(s("short.npy", "1"), "needs 32");
-    run(s("inf.npy", "1"), "row 1, column 1 (0-based)");
+    run(
+        s("inf.npy", "1"),
+        "row 2, column 2 (index [1, 1]): inf is not finite",
+    );
     run(s("junk.npy", "1"), "not a .npy file");
     let mut neg = s("ok.csv", "1");
     neg.push("--outlier-cost=-1".to_string());
-    run(neg, "outlier_cost");
+    run(neg, "invalid --outlier-cost: must be finite and > 0");
     // s larger than the number of candidates is fine.
     let (code, stdout, stderr) = pwa(&["select", "--loss", &p("ok.csv"), "--modes", "5"]);
     assert_eq!(code, 0, "{stderr}");
@@ -181,4 +187,154 @@ fn help_documents_defaults() {
     ] {
         assert!(stdout.contains(needle), "missing {needle} in {stdout}");
     }
+}
+
+/// `-o` naming the loss file (directly, through `./`, or through a symbolic link) is refused
+/// before any work, and the file is left as it was.
+#[test]
+fn output_equal_to_the_input_is_refused() {
+    let d = dir("same");
+    let loss = d.join("l.csv");
+    let text = "1,2,3\n4,5,6\n";
+    std::fs::write(&loss, text).unwrap();
+    let loss_s = loss.to_str().unwrap();
+    let dotted = d.join(".").join("l.csv");
+    let mut outs = vec![loss.clone(), dotted];
+    #[cfg(unix)]
+    {
+        let link = d.join("link.json");
+        let _ = std::fs::remove_file(&link);
+        std::os::unix::fs::symlink(&loss, &link).unwrap();
+        outs.push(link);
+    }
+    for out in outs {
+        let args = ["select", "--loss", loss_s, "--modes", "1", "-o"];
+        let mut args: Vec<&str> = args.to_vec();
+        args.push(out.to_str().unwrap());
+        expect_error(
+            &args,
+            "is the loss file itself: refusing to overwrite an input",
+        );
+        assert_eq!(std::fs::read_to_string(&loss).unwrap(), text);
+    }
+}
+
+/// Options and the output are checked before the loss file is read: with a bad loss file and
+/// a bad option (or an unwritable output), the option is what the error names.
+#[test]
+fn options_and_output_are_checked_before_the_data() {
+    let d = dir("first");
+    let bad = d.join("bad.csv");
+    std::fs::write(&bad, "1,x\n").unwrap();
+    let bad = bad.to_str().unwrap();
+    expect_error(
+        &["select", "--loss", bad, "--modes", "0"],
+        "invalid --modes: must be at least 1",
+    );
+    expect_error(
+        &["select", "--loss", bad, "--modes", "1", "--gap", "NaN"],
+        "invalid --gap: must be finite and >= 0",
+    );
+    expect_error(
+        &[
+            "select",
+            "--loss",
+            bad,
+            "--modes",
+            "1",
+            "--outlier-cost",
+            "inf",
+        ],
+        "invalid --outlier-cost",
+    );
+    let nowhere = d.join("no-such-dir").join("sel.json");
+    expect_error(
+        &["select", "--loss", bad, "--modes", "1", "-o"]
+            .into_iter()
+            .chain([nowhere.to_str().unwrap()])
+            .collect::<Vec<_>>(),
+        "cannot be written",
+    );
+    assert!(!nowhere.exists());
+    expect_error(
+        &[
+            "select",
+            "--loss",
+            bad,
+            "--modes",
+            "1",
+            "-o",
+            d.to_str().unwrap(),
+        ],
+        "is a directory",
+    );
+    // A writable new output is not left behind when the data are bad.
+    let fresh = d.join("fresh.json");
+    expect_error(
+        &[
+            "select",
+            "--loss",
+            bad,
+            "--modes",
+            "1",
+            "-o",
+            fresh.to_str().unwrap(),
+        ],
+        "\"x\" is not a number",
+    );
+    assert!(!fresh.exists());
+}
+
+/// The crashes of issue 15 through the binary: huge losses, a tiny outlier cost, an absurd
+/// `.npy` shape.
+#[test]
+fn huge_losses_tiny_outlier_cost_and_absurd_shapes() {
+    let d = dir("edge");
+    let huge = d.join("huge.csv");
+    std::fs::write(&huge, "1e308,1e308,1e308\n1e308,1e308,1e308\n").unwrap();
+    let out = d.join("sel.json");
+    for solver in ["dedicated", "exact", "auto"] {
+        let (code, stdout, stderr) = pwa(&[
+            "select",
+            "--loss",
+            huge.to_str().unwrap(),
+            "--modes",
+            "1",
+            "--solver",
+            solver,
+            "-o",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 0, "{stderr}");
+        assert!(stdout.contains("selected rows: [0]"), "{stdout}");
+        // 3e308 overflows f64: the cost is inf (null in JSON), the gap is proved 0.
+        assert!(stdout.contains("integer cost:  inf"), "{stdout}");
+        assert!(stdout.contains("status:        Optimal"), "{stdout}");
+        let sel: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        assert_eq!(sel["gap"], serde_json::json!(0.0));
+    }
+    let ok = d.join("ok.csv");
+    std::fs::write(&ok, "1,2,3\n4,5,6\n").unwrap();
+    let (code, stdout, stderr) = pwa(&[
+        "select",
+        "--loss",
+        ok.to_str().unwrap(),
+        "--modes",
+        "2",
+        "--outlier-cost",
+        "1e-20",
+        "--solver",
+        "dedicated",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stdout.contains("selected rows: []"), "{stdout}");
+    assert!(stdout.contains("outliers:      3"), "{stdout}");
+    // Shape (2^62, 2): its size overflows, and the message says so (it said "needs 0").
+    let big = d.join("big.npy");
+    std::fs::write(&big, npy((1 << 62, 2), false, &[1.0], "<f8")).unwrap();
+    expect_error(
+        &["select", "--loss", big.to_str().unwrap(), "--modes", "1"],
+        "shape (4611686018427387904, 2) of float64 is too large",
+    );
 }

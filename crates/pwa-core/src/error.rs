@@ -177,8 +177,8 @@ pub enum CoreError {
         /// The parser's message.
         message: String,
     },
-    /// Reading or writing a file failed.
-    #[error("{path}: {source}")]
+    /// Reading or writing a file failed (the reason is the [`std::error::Error::source`]).
+    #[error("{path}: cannot read or write")]
     Io {
         /// The file.
         path: String,
@@ -235,14 +235,52 @@ pub enum CoreError {
         /// What is wrong with it.
         reason: String,
     },
-    /// JSON could not be parsed or does not describe a valid model.
-    #[error("{}invalid model JSON: {source}", file_prefix(file))]
+    /// JSON could not be parsed or does not describe a valid model (the parser's message is
+    /// the [`std::error::Error::source`]).
+    #[error("{}invalid model JSON", file_prefix(file))]
     Json {
         /// The file, if the JSON was read from one.
         file: Option<String>,
         /// The underlying error.
         #[source]
         source: serde_json::Error,
+    },
+    /// A `.npy` file cannot be read as a 2-D matrix of float64 ([`crate::io::read_npy`]).
+    #[error("{file}: {reason}")]
+    Npy {
+        /// The file.
+        file: String,
+        /// What is wrong.
+        reason: crate::io::NpyError,
+    },
+    /// A headerless CSV matrix cannot be read ([`crate::io::read_matrix_csv`]).
+    #[error("{file}{}: {reason}", matrix_place(*row, *column))]
+    MatrixCsv {
+        /// The file.
+        file: String,
+        /// 1-based row (line of the file), or 0 when it does not apply.
+        row: usize,
+        /// 1-based column, when one cell is at fault.
+        column: Option<usize>,
+        /// What is wrong.
+        reason: String,
+    },
+    /// An entry of a matrix read from a file is NaN or infinite.
+    #[error(
+        "{file}, row {row}, column {column} (index [{}, {}]): {value} is not finite (every entry \
+         must be a finite number)",
+        row - 1,
+        column - 1
+    )]
+    MatrixNonFinite {
+        /// The file.
+        file: String,
+        /// 1-based row.
+        row: usize,
+        /// 1-based column.
+        column: usize,
+        /// The entry.
+        value: f64,
     },
     /// The JSON's `format_version` is not one this library reads.
     #[error(
@@ -257,6 +295,15 @@ pub enum CoreError {
         /// The version this library reads.
         supported: u32,
     },
+}
+
+/// Renders an optional 1-based row and column of a headerless matrix file.
+fn matrix_place(row: usize, column: Option<usize>) -> String {
+    match (row, column) {
+        (0, _) => String::new(),
+        (r, None) => format!(", row {r}"),
+        (r, Some(c)) => format!(", row {r}, column {c}"),
+    }
 }
 
 /// pwa-core's result type.

@@ -1,4 +1,5 @@
-//! Loading trials from CSV files.
+//! Loading trials from CSV files, and dense matrices from `.npy` or headerless CSV files
+//! ([`load_matrix`]).
 //!
 //! The first line is a header of column names; columns are picked by name. Rows are
 //! numbered as lines of the file, 1-based, with the header as row 1 (the first data row is
@@ -17,6 +18,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::dataset::{Dataset, Trial};
 use crate::error::{CoreError, Result, TrialSource};
+
+mod matrix;
+pub use matrix::{NpyError, load_matrix, read_matrix_csv, read_npy};
 
 /// Which CSV columns hold what, and how to split and time the trials.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -143,15 +147,27 @@ pub fn load_csv(path: &Path, spec: &CsvSpec) -> Result<Dataset> {
 
 /// Loads a dataset from CSV text read from `reader`; `label` stands for the file name in
 /// errors and trial sources.
-pub fn load_csv_reader<R: Read>(reader: R, label: &str, spec: &CsvSpec) -> Result<Dataset> {
+pub fn load_csv_reader<R: Read>(mut reader: R, label: &str, spec: &CsvSpec) -> Result<Dataset> {
     spec.validate()?;
     let file = label.to_string();
+    // Read whole, so that rows are numbered from byte offsets ([`Lines`]).
+    let mut bytes = Vec::new();
+    reader
+        .read_to_end(&mut bytes)
+        .map_err(|source| CoreError::Io {
+            path: file.clone(),
+            source,
+        })?;
+    let mut lines = Lines::new(&bytes);
     let mut rdr = csv::ReaderBuilder::new()
         .has_headers(true)
         .flexible(true)
         .trim(csv::Trim::All)
-        .from_reader(reader);
-    let header = rdr.headers().map_err(|e| csv_error(&file, e))?.clone();
+        .from_reader(bytes.as_slice());
+    let header = rdr
+        .headers()
+        .map_err(|e| csv_error(&file, e, &mut lines))?
+        .clone();
     if header.is_empty() || (header.len() == 1 && header[0].is_empty()) {
         return Err(CoreError::CsvEmpty { file });
     }
@@ -224,11 +240,11 @@ pub fn load_csv_reader<R: Read>(reader: R, label: &str, spec: &CsvSpec) -> Resul
         match rdr.read_record(&mut record) {
             Ok(true) => {}
             Ok(false) => break,
-            Err(e) => return Err(csv_error(&file, e)),
+            Err(e) => return Err(csv_error(&file, e, &mut lines)),
         }
         let row = record
             .position()
-            .map_or(rows.len() + 2, |pos| pos.line() as usize);
+            .map_or(rows.len() + 2, |pos| lines.line_of(pos.byte()));
         if record.len() != header.len() {
             let column = if record.len() < header.len() {
                 header[record.len()].to_string()
@@ -303,8 +319,53 @@ struct Row {
     trial_id: Option<String>,
 }
 
-fn csv_error(file: &str, e: csv::Error) -> CoreError {
-    let row = e.position().map_or(0, |p| p.line() as usize);
+/// 1-based line numbers of CSV records from their byte offsets. The csv crate's own line
+/// count gives the first record after a blank line the blank's line number
+/// (BurntSushi/rust-csv#208); a record's offset is where its parse began, so blank lines
+/// (`\n`, `\r\n`, `\r`) there are skipped. Offsets must not decrease between calls.
+pub(crate) struct Lines<'a> {
+    bytes: &'a [u8],
+    offset: usize,
+    line: usize,
+}
+
+impl<'a> Lines<'a> {
+    pub(crate) fn new(bytes: &'a [u8]) -> Self {
+        Lines {
+            bytes,
+            offset: 0,
+            line: 1,
+        }
+    }
+
+    /// The line of the record whose parse began at byte `byte`.
+    pub(crate) fn line_of(&mut self, byte: u64) -> usize {
+        let len = self.bytes.len();
+        let mut b = usize::try_from(byte).unwrap_or(len).min(len);
+        while b < len && matches!(self.bytes[b], b'\n' | b'\r') {
+            b += 1;
+        }
+        if b < self.offset {
+            (self.offset, self.line) = (0, 1);
+        }
+        let seg = &self.bytes[self.offset..b];
+        for (i, &c) in seg.iter().enumerate() {
+            // "\r\n" counts once (at its "\n"), a lone "\r" once.
+            if c == b'\n' || (c == b'\r' && seg.get(i + 1) != Some(&b'\n')) {
+                self.line += 1;
+            }
+        }
+        // (A "\r" at the end of the segment followed by "\n" is counted with that "\n".)
+        if b > self.offset && self.bytes[b - 1] == b'\r' && self.bytes.get(b) == Some(&b'\n') {
+            self.line -= 1;
+        }
+        self.offset = b;
+        self.line
+    }
+}
+
+fn csv_error(file: &str, e: csv::Error, lines: &mut Lines<'_>) -> CoreError {
+    let row = e.position().map_or(0, |p| lines.line_of(p.byte()));
     if let csv::ErrorKind::Io(err) = e.kind() {
         return CoreError::Io {
             path: file.to_string(),

@@ -47,7 +47,7 @@ pub mod submodel;
 
 pub use dataset::{Dataset, Trial};
 pub use error::{CoreError, Result, TrialSource};
-pub use io::{CsvSpec, load_csv, load_csv_reader};
+pub use io::{CsvSpec, NpyError, load_csv, load_csv_reader, load_matrix};
 pub use model::{
     ArxSimulation, FORMAT_VERSION, OneStepPrediction, PartitionDomain, PwaModel,
     PwaStateSpaceModel, PwarxModel, SsSimulation,

@@ -113,11 +113,22 @@ impl PwarxModel {
             ));
         }
         let m = spec.dim(n_inputs, n_outputs);
+        // (`dim` saturates: orders no data could have give an error here, not an overflow.)
+        let Some(rows) = m.checked_add(1) else {
+            return Err(CoreError::invalid(
+                "spec",
+                format!(
+                    "regressor length m = q*na + p*(nb+1) overflows for na = {}, nb = {}, p = \
+                     {n_inputs}, q = {n_outputs}",
+                    spec.na, spec.nb
+                ),
+            ));
+        };
         for (i, s) in submodels.iter().enumerate() {
-            if s.theta().dim() != (m + 1, n_outputs) {
+            if s.theta().dim() != (rows, n_outputs) {
                 return Err(CoreError::shape(
                     format!("submodels[{i}].theta"),
-                    format!("{} x {n_outputs} ((m+1) x q, m = {m})", m + 1),
+                    format!("{rows} x {n_outputs} ((m+1) x q, m = {m})"),
                     format!("{} x {}", s.theta().nrows(), s.theta().ncols()),
                 ));
             }

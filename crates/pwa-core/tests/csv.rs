@@ -286,3 +286,22 @@ fn utf8_bom_and_crlf_are_accepted() {
     let data = load("\u{feff}u,y\r\n1,2\r\n3,4\r\n", &spec()).unwrap();
     assert_eq!(data.trials()[0].y(), ndarray::array![[2.0], [4.0]]);
 }
+
+#[test]
+fn blank_lines_keep_line_numbers() {
+    // The csv crate numbers the first record after a blank line as the blank line
+    // (BurntSushi/rust-csv#208); rows here are the file's lines, with \n, \r\n and \r endings.
+    for (text, row) in [
+        ("u,y\n1,2\n\n\n1,oops\n", 5),
+        ("u,y\r\n1,2\r\n\r\n1,oops\r\n", 4),
+        ("u,y\r1,2\r\r1,oops\r", 4),
+        ("u,y\n1,2\n\n1,2\n1,oops\n", 5),
+        ("\nu,y\n1,oops\n", 3),
+    ] {
+        let err = load(text, &spec()).unwrap_err();
+        assert!(
+            matches!(err, CoreError::CsvNonNumeric { row: r, .. } if r == row),
+            "{text:?}: {err:?}"
+        );
+    }
+}

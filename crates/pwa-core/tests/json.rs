@@ -95,7 +95,10 @@ fn invalid_content_is_rejected_not_panicking() {
     let json = PwaModel::Arx(model).to_json_string();
     let err = PwaModel::from_json_str(&json).unwrap_err();
     assert!(matches!(err, CoreError::Json { .. }), "{err:?}");
-    assert!(err.to_string().contains("partition"), "{err}");
+    // The parser's message is the error's source (not repeated in its own message).
+    let cause = std::error::Error::source(&err).unwrap().to_string();
+    assert!(cause.contains("partition"), "{cause}");
+    assert!(!err.to_string().contains(&cause), "{err}");
 }
 
 #[test]
@@ -129,4 +132,22 @@ fn partition_json_round_trip_and_version() {
         Partition::from_json_str(&bad),
         Err(CoreError::UnsupportedFormatVersion { found: 2, .. })
     ));
+}
+
+#[test]
+fn absurd_orders_are_an_error_not_an_overflow() {
+    // na = 2^64 - 1: m + 1 overflowed (a panic in debug builds, "expected 0 x 1" in release).
+    let model = PwaModel::Arx(common::random_pwarx(2, 2, false));
+    let json = model.to_json_string();
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let na = &v["model"]["pwarx"]["spec"]["na"];
+    assert!(na.is_u64(), "{v}");
+    let json = json.replacen(
+        &format!("\"na\": {na}"),
+        &format!("\"na\": {}", u64::MAX),
+        1,
+    );
+    let err = PwaModel::from_json_str(&json).unwrap_err();
+    let cause = std::error::Error::source(&err).unwrap().to_string();
+    assert!(cause.contains("overflows"), "{cause}");
 }

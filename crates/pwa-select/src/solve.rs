@@ -201,7 +201,16 @@ fn solve_scaled(
     if s >= n {
         // Every candidate may be selected: the LP is integral, z = argmin, and v_t = min_k L_kt
         // (capped at rho) is dual feasible with lam = 0 and attains the same value.
-        let st = IntegerState::new(&src, (0..n).collect(), rho);
+        // Only the candidates that serve an observation are reported selected.
+        let all = IntegerState::new(&src, (0..n).collect(), rho);
+        let mut used: Vec<usize> = all.assignment().into_iter().flatten().collect();
+        used.sort_unstable();
+        used.dedup();
+        let st = if used.len() == n {
+            all
+        } else {
+            IntegerState::new(&src, used, rho)
+        };
         let mut v: Vec<f64> = (0..t).map(|j| st.cost_of(j)).collect();
         let mut g = vec![0.0; n];
         let mut scratch = Vec::new();
