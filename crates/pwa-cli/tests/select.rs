@@ -189,7 +189,7 @@ fn help_documents_defaults() {
     }
 }
 
-/// `-o` naming the loss file (directly, through `./`, or through a symbolic link) is refused
+/// `-o` naming the loss file (directly, through `./`, a symbolic or a hard link) is refused
 /// before any work, and the file is left as it was.
 #[test]
 fn output_equal_to_the_input_is_refused() {
@@ -206,6 +206,10 @@ fn output_equal_to_the_input_is_refused() {
         let _ = std::fs::remove_file(&link);
         std::os::unix::fs::symlink(&loss, &link).unwrap();
         outs.push(link);
+        let hard = d.join("hard.csv");
+        let _ = std::fs::remove_file(&hard);
+        std::fs::hard_link(&loss, &hard).unwrap();
+        outs.push(hard);
     }
     for out in outs {
         let args = ["select", "--loss", loss_s, "--modes", "1", "-o"];

@@ -102,10 +102,14 @@ pub fn select_with_generator(
             max_new: per_round,
         };
         let added = generator.generate(&request, &mut buf).min(per_round);
-        if added == 0 || buf.len() < added * t {
+        // (A count the buffer cannot hold, overflowing or not, ends the generation.)
+        let Some(len) = added
+            .checked_mul(t)
+            .filter(|&l| added > 0 && l <= buf.len())
+        else {
             break;
-        }
-        all.extend_from_slice(&buf[..added * t]);
+        };
+        all.extend_from_slice(&buf[..len]);
     }
     let n = all.len() / t.max(1);
     let view = ArrayView2::from_shape((n, t), &all).expect("rows of length T");

@@ -1,8 +1,6 @@
 //! Properties of the selection solvers: agreement of the dedicated solver with Clarabel,
 //! validity of the certificate, feasibility, equivariance, outliers, determinism.
 
-mod common;
-use common::cost_of;
 use ndarray::{Array2, ArrayView2, ShapeBuilder};
 use proptest::prelude::*;
 use pwa_select::{
@@ -37,6 +35,18 @@ fn cfg(s: usize, rho: Option<f64>, solver: SolverChoice) -> SelectConfig {
     c.outlier_cost = rho;
     c.solver = solver;
     c
+}
+
+/// Integer cost of a set of candidates, computed independently of the library (`+inf` if the
+/// sum overflows).
+fn cost_of(loss: ArrayView2<'_, f64>, set: &[usize], rho: Option<f64>) -> f64 {
+    (0..loss.ncols())
+        .map(|j| {
+            set.iter()
+                .map(|&k| loss[(k, j)])
+                .fold(rho.unwrap_or(f64::INFINITY), f64::min)
+        })
+        .sum()
 }
 
 /// Best integer cost over all subsets of size min(s, N) (brute force; small N only).

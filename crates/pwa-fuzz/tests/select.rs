@@ -2,11 +2,10 @@
 //! a clear error, never a panic, for loss matrices with huge, tiny, zero, negative, infinite and
 //! NaN entries, any outlier cost and any number of modes (issue 15).
 
-mod common;
-use common::cost_of;
-use ndarray::{Array2, ArrayView2};
+use ndarray::Array2;
 use proptest::prelude::*;
-use pwa_select::{RestrictedSolver, SelectConfig, SelectError, Selection, SolverChoice, select};
+use pwa_fuzz::{check_outcome, check_selection};
+use pwa_select::{RestrictedSolver, SelectConfig, SolverChoice, select};
 
 /// Loss values that stress the solvers: ordinary, zero, tiny, subnormal, huge, negative and
 /// non-finite.
@@ -41,101 +40,9 @@ const RHOS: [f64; 10] = [
     -1.0,
 ];
 
-/// A selection is valid: at most `s` distinct candidates, the eq. 9 assignment, its cost, and a
-/// certificate in order (bound <= LP value <= integer cost, gap >= 0).
-fn check_valid(loss: ArrayView2<'_, f64>, sel: &Selection, s: usize, rho: Option<f64>) {
-    let (n, t) = loss.dim();
-    assert!(sel.selected.len() <= s, "{sel:?}");
-    assert!(sel.selected.windows(2).all(|w| w[0] < w[1]), "{sel:?}");
-    assert!(sel.selected.iter().all(|&k| k < n), "{sel:?}");
-    assert_eq!(sel.assignment.len(), t);
-    for j in 0..t {
-        let best = sel
-            .selected
-            .iter()
-            .map(|&k| loss[(k, j)])
-            .fold(f64::INFINITY, f64::min);
-        match sel.assignment[j] {
-            Some(i) => {
-                assert_eq!(loss[(sel.selected[i], j)], best, "{sel:?}");
-                assert!(rho.is_none_or(|r| best < r), "{sel:?}");
-            }
-            // (A tie with the outlier cost is an outlier.)
-            None => assert!(rho.is_some_and(|r| r <= best), "{sel:?}"),
-        }
-    }
-    let cost = cost_of(loss, &sel.selected, rho);
-    // Rounding is relative to the magnitudes summed, not to the sum (losses may be negative).
-    let magnitude: f64 = (0..t)
-        .map(|j| {
-            let col = loss.column(j).fold(0.0, |m: f64, x| m.max(x.abs()));
-            col.max(rho.unwrap_or(0.0))
-        })
-        .sum();
-    let slack = 1e-9 * magnitude;
-    if cost.is_finite() {
-        let scale = magnitude.max(f64::MIN_POSITIVE);
-        assert!(
-            (cost - sel.integer_cost).abs() <= 1e-9 * scale,
-            "cost {cost}: {sel:?}"
-        );
-    } else {
-        // The sum overflows f64: so does the reported cost.
-        assert_eq!(sel.integer_cost, f64::INFINITY, "{sel:?}");
-    }
-    assert!(
-        !sel.lower_bound.is_nan() && !sel.integer_bound.is_nan(),
-        "{sel:?}"
-    );
-    assert!(sel.gap >= 0.0 && sel.lp_gap >= 0.0, "{sel:?}");
-    assert!(sel.integer_bound <= sel.integer_cost, "{sel:?}");
-    assert!(sel.lower_bound <= sel.integer_bound + slack, "{sel:?}");
-    assert!(sel.lp_objective <= sel.integer_cost + slack, "{sel:?}");
-}
-
 /// Runs `select` and checks its answer: a valid selection, or the error the input calls for.
 fn run(loss: &Array2<f64>, c: &SelectConfig) {
-    let first_bad = loss
-        .indexed_iter()
-        .find(|(_, x)| !x.is_finite())
-        .map(|(i, &x)| (i, x));
-    match select(loss.view(), c) {
-        Ok(sel) => {
-            assert!(c.validate().is_ok());
-            assert!(first_bad.is_none(), "accepted a non-finite loss: {sel:?}");
-            check_valid(loss.view(), &sel, c.modes, c.outlier_cost);
-        }
-        Err(e) => {
-            let msg = e.to_string();
-            match e {
-                SelectError::InvalidConfig { .. } => assert!(c.validate().is_err()),
-                SelectError::NonFiniteLoss { row, col, value } => {
-                    assert!(c.validate().is_ok());
-                    let ((r0, c0), v0) = first_bad.expect("a non-finite loss");
-                    // The first one in row-major order is named.
-                    assert_eq!((row, col), (r0, c0), "{msg}");
-                    assert_eq!(value.to_bits(), v0.to_bits());
-                    assert!(msg.contains(&format!("row {row}, column {col}")), "{msg}");
-                }
-                // Clarabel may fail on a badly scaled LP: a clear error, and only where the
-                // finite losses span more than 25 decades (the dedicated solver then still has
-                // answered, see `huge_ranges_are_answered_by_the_dedicated_solver`).
-                SelectError::Solver(_) => {
-                    assert!(c.validate().is_ok() && first_bad.is_none());
-                    let nz: Vec<f64> = loss
-                        .iter()
-                        .chain(c.outlier_cost.iter())
-                        .map(|x| x.abs())
-                        .filter(|&x| x > 0.0)
-                        .collect();
-                    let hi = nz.iter().copied().fold(0.0, f64::max);
-                    let lo = nz.iter().copied().fold(f64::INFINITY, f64::min);
-                    assert!(hi / lo > 1e25, "solver failed on a tame matrix: {msg}");
-                }
-                other => panic!("unexpected error {other}"),
-            }
-        }
-    }
+    check_outcome(loss.view(), c, c.validate().is_ok(), select(loss.view(), c));
 }
 
 fn config(modes: usize, rho: Option<f64>, solver: u8, restricted: u8) -> SelectConfig {
@@ -191,7 +98,7 @@ proptest! {
         let c = config(modes, rho, solver, 0);
         let sel = select(loss.view(), &c);
         prop_assert!(sel.is_ok(), "{sel:?}");
-        check_valid(loss.view(), &sel.unwrap(), modes, rho);
+        check_selection(loss.view(), &sel.unwrap(), modes, rho);
     }
 }
 
@@ -207,7 +114,7 @@ fn all_huge_losses_give_a_valid_answer() {
         let mut c = SelectConfig::new(1);
         c.solver = solver;
         let sel = select(loss.view(), &c).unwrap();
-        check_valid(loss.view(), &sel, 1, None);
+        check_selection(loss.view(), &sel, 1, None);
         assert_eq!(sel.selected.len(), 1);
         // 3e308 overflows: the cost is +inf, but the certificate (on the scaled problem) holds.
         assert_eq!(sel.integer_cost, f64::INFINITY);
@@ -230,7 +137,7 @@ fn all_outliers_are_a_valid_answer() {
             c.solver = solver;
             c.outlier_cost = Some(rho);
             let sel = select(loss.view(), &c).unwrap();
-            check_valid(loss.view(), &sel, 3, Some(rho));
+            check_selection(loss.view(), &sel, 3, Some(rho));
             assert!(sel.selected.is_empty(), "{sel:?}");
             assert_eq!(sel.outliers().len(), 9);
             assert_eq!(sel.integer_cost, (0..9).map(|_| rho).sum::<f64>());
@@ -250,10 +157,10 @@ fn huge_ranges_are_answered_by_the_dedicated_solver() {
     let mut c = SelectConfig::new(1);
     c.solver = SolverChoice::Dedicated;
     let sel = select(loss.view(), &c).unwrap();
-    check_valid(loss.view(), &sel, 1, None);
+    check_selection(loss.view(), &sel, 1, None);
     // Auto falls back to the dedicated solver when Clarabel fails.
     let sel = select(loss.view(), &SelectConfig::new(1)).unwrap();
-    check_valid(loss.view(), &sel, 1, None);
+    check_selection(loss.view(), &sel, 1, None);
 }
 
 /// Non-finite losses: each kind is named with its row and column.
