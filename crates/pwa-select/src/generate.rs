@@ -60,7 +60,9 @@ pub struct GeneratedSelection {
     pub generated: Array2<f64>,
     /// Calls of [`CandidateGenerator::generate`].
     pub rounds: usize,
-    /// Whether the generator certified that no candidate it did not return would enter: then
+    /// Whether the generator certified that no candidate it did not return would enter (its
+    /// gain under the final duals is at most the entering threshold, up to a relative 1e-12,
+    /// the pricing tolerance of column generation): then
     /// `selection.lower_bound` bounds the LP over every candidate it could make (and every
     /// integer solution among them); otherwise only over the candidates present.
     pub bound_covers_omitted: bool,
@@ -120,7 +122,9 @@ pub fn select_with_generator(
     let bound_covers_omitted = selection.lower_bound <= q + 1e-9 * q.abs().max(1e-12)
         && generator
             .omitted_gain_bound(&v)
-            .is_some_and(|g| g <= threshold);
+            // Up to rounding, as column generation prices (a gain 2 ulps above the threshold
+            // is the same candidate's gain summed in another order).
+            .is_some_and(|g| g <= threshold + 1e-12 * threshold.abs().max(1e-300));
     let generated =
         Array2::from_shape_vec((n - n0, t), all[n0 * t..].to_vec()).expect("rows of length T");
     Ok(GeneratedSelection {

@@ -453,9 +453,12 @@ fn finish(
 ) -> Selection {
     let integer_cost = st.cost;
     let lp_objective = lp_primal.min(integer_cost);
-    // A bound a rounding error above the primal (sums of T terms in different orders): clip it.
-    // Anything larger is left visible (it would be a bug, and the tests check for it).
-    let lower_bound = if bound > lp_objective && bound - lp_objective <= 1e-9 * lp_objective.abs() {
+    // A bound a rounding error above the primal (sums of T terms in different orders): clip it
+    // (always valid: the primal is a feasible value). The rounding is relative, or absolute at
+    // the floor of `rel` where the value is zero (a bound of 8.9e-16 over a primal of 0 was
+    // seen). Anything larger is left visible (it would be a bug, and the tests check for it).
+    let excess = bound - lp_objective;
+    let lower_bound = if excess > 0.0 && excess <= (1e-9 * lp_objective.abs()).max(1e-12) {
         lp_objective
     } else {
         bound

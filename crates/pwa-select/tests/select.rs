@@ -600,8 +600,12 @@ proptest! {
         let out = select_with_generator(head.view(), &mut generator, &c, per_round, 1000).unwrap();
         let scale = reference.lp_objective.abs().max(1e-3);
         prop_assert!(out.bound_covers_omitted);
-        prop_assert!((out.selection.lp_objective - reference.lp_objective).abs() <= 1e-6 * scale,
-            "generated {} full {}", out.selection.lp_objective, reference.lp_objective);
+        // The full LP's value lies between the reference's certified bound and its primal
+        // (Clarabel's primal is accurate to about 1e-8 absolute: at an LP value of zero it
+        // reported up to 2.8e-8, the generated LP 1e-15), and so does the generated LP's.
+        let v = out.selection.lp_objective;
+        prop_assert!(v <= reference.lp_objective + 1e-6 * scale && v >= reference.lower_bound - 1e-6 * scale,
+            "generated {v} full {} (bound {})", reference.lp_objective, reference.lower_bound);
         prop_assert!(out.selection.lower_bound <= reference.lp_objective + 1e-9 * scale);
         prop_assert!(out.generated.nrows() <= n - first);
         // Indices N.. are the generated rows, in order.
