@@ -1,8 +1,9 @@
 //! `cargo xtask reproduce`: the paper's Section 4 end to end (hopper-model does the work; this
 //! file draws the figures and writes the files).
 //!
-//! Writes `fig2.png`, `fig3.png`, `report.md` and `report.json` into `--out` (default
-//! `target/reproduce/` under the workspace root).
+//! Writes `fig2.png`, `fig3.png`, `report.md`, `report.json` and the generated data
+//! `hopper_data.csv` (columns `trial, t, u, h, hdot, mode`: what `pwa identify` and the Python
+//! package read) into `--out` (default `target/reproduce/` under the workspace root).
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -117,12 +118,43 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     std::fs::write(out_dir.join("report.json"), json + "\n")?;
     let md = markdown(&out, wall);
     std::fs::write(out_dir.join("report.md"), &md)?;
+    let data = out_dir.join("hopper_data.csv");
+    std::fs::write(&data, data_csv(&out)).with_context(|| format!("writing {}", data.display()))?;
     println!("{}", table(&out));
     println!(
-        "wrote {} (fig2.png, fig3.png, report.md, report.json) in {wall:.1} s",
+        "wrote {} (fig2.png, fig3.png, report.md, report.json, hopper_data.csv) in {wall:.1} s",
         out_dir.display()
     );
     Ok(())
+}
+
+/// The noisy measurements with their true modes, one row per sample (floats round-trip exactly).
+fn data_csv(out: &ReproOutput) -> String {
+    use std::fmt::Write as _;
+    let mut csv = String::from("trial,t,u,h,hdot,mode\n");
+    for (k, (trial, truth)) in out
+        .data
+        .dataset
+        .trials()
+        .iter()
+        .zip(&out.data.truth)
+        .enumerate()
+    {
+        let dt = trial.dt();
+        for i in 0..trial.len() {
+            let (u, y) = (trial.u(), trial.y());
+            let _ = writeln!(
+                csv,
+                "{k},{:?},{:?},{:?},{:?},{}",
+                i as f64 * dt,
+                u[[i, 0]],
+                y[[i, 0]],
+                y[[i, 1]],
+                truth.modes[i]
+            );
+        }
+    }
+    csv
 }
 
 fn pct(v: f64) -> String {

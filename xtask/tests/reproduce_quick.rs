@@ -87,6 +87,20 @@ fn quick_reproduction_is_consistent_and_deterministic() {
             "{fig} is not a PNG"
         );
     }
+    // The data, as `pwa identify` reads them: one row per sample with its true mode.
+    let csv = std::fs::read_to_string(a.join("hopper_data.csv")).expect("data written");
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("trial,t,u,h,hdot,mode"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().expect("a number")).collect())
+        .collect();
+    assert!(rows.len() as f64 >= num(&ra, &["data", "n_observations"]));
+    assert!(
+        rows.iter()
+            .all(|r| r.len() == 6 && (r[5] == 0.0 || r[5] == 1.0))
+    );
+    let trials = rows.last().map_or(0.0, |r| r[0] + 1.0);
+    assert_eq!(trials, num(&ra, &["data", "n_trials"]));
     let md = std::fs::read_to_string(a.join("report.md")).unwrap();
     assert!(md.contains("| quantity | this run | paper |"));
     // Same seed, same report.

@@ -1,0 +1,481 @@
+"""scikit-learn estimators on the identification pipelines: ``PwarxRegressor``, ``StateSpacePwa``.
+
+Both follow scikit-learn's conventions: the constructor stores hyperparameters only, ``fit``
+returns ``self``, fitted attributes end in ``_``, ``get_params``/``set_params`` come from
+``BaseEstimator``. Data are trials of a dynamical system: ``X`` holds the inputs ``u`` (``T x p``)
+and ``y`` the outputs (``T`` or ``T x q``) of one trial, or ``X`` and ``y`` are lists of such
+arrays, one per trial (regressors never straddle two trials). The work is done by the library
+(``pwa_ident::arx::identify``, ``pwa_ident::ss::identify_ss``), the same calls ``pwa identify``
+makes, with the GIL released.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+from sklearn.base import BaseEstimator, RegressorMixin
+from sklearn.metrics import r2_score
+from sklearn.utils.validation import check_array, check_is_fitted, validate_data
+
+from . import _native
+from ._native import HybridSystem, Model
+from ._select import Selection, settings_json
+
+ArrayLike = Any
+Trials = Union[ArrayLike, Sequence[np.ndarray]]
+
+
+def _is_trial_list(X: Any) -> bool:
+    """A list or tuple of ndarrays (or an empty one) is a list of trials; anything else is one
+    array-like (a list of rows is one trial)."""
+    return isinstance(X, (list, tuple)) and (len(X) == 0 or isinstance(X[0], np.ndarray))
+
+
+def _as_2d(a: Any, name: str) -> np.ndarray:
+    a = check_array(a, dtype=np.float64, ensure_all_finite=False, ensure_2d=True, input_name=name)
+    return np.ascontiguousarray(a)
+
+
+def _outputs_2d(y: Any, name: str) -> Tuple[np.ndarray, bool]:
+    y = check_array(
+        y, dtype=np.float64, ensure_all_finite=False, ensure_2d=False, input_name=name
+    )
+    if y.ndim == 1:
+        return np.ascontiguousarray(y.reshape(-1, 1)), True
+    if y.ndim != 2:
+        raise ValueError(f"{name}: expected a 1-D or 2-D array, got shape {y.shape}")
+    return np.ascontiguousarray(y), False
+
+
+def _trials(
+    est: BaseEstimator, X: Trials, y: Any, *, reset: bool, need_y: bool = True
+) -> Tuple[List[np.ndarray], Optional[List[np.ndarray]], bool, bool]:
+    """Validated trials ``(us, ys, was_list, y_1d)``; sets or checks ``n_features_in_``."""
+    if _is_trial_list(X):
+        if need_y and (y is None or not isinstance(y, (list, tuple)) or len(y) != len(X)):
+            raise ValueError(
+                f"X is a list of {len(X)} trials, so y must be a list of as many output arrays"
+            )
+        us = [_as_2d(x, f"X[{k}]") for k, x in enumerate(X)]
+        if us:
+            p = us[0].shape[1]
+            for k, u in enumerate(us):
+                if u.shape[1] != p:
+                    raise ValueError(
+                        f"X[{k}] has {u.shape[1]} features, X[0] has {p} (every trial has the same inputs)"
+                    )
+            if reset:
+                est.n_features_in_ = p
+            elif p != est.n_features_in_:
+                raise ValueError(
+                    f"X has {p} features, but {type(est).__name__} is expecting "
+                    f"{est.n_features_in_} features as input."
+                )
+        ys = None
+        one_d = False
+        if y is not None:
+            pairs = [_outputs_2d(v, f"y[{k}]") for k, v in enumerate(y)]
+            ys = [v for v, _ in pairs]
+            one_d = bool(pairs) and all(d for _, d in pairs)
+        return us, ys, True, one_d
+    # NaN and inf go to the library, whose message names the trial, row and column.
+    kw: Dict[str, Any] = dict(
+        dtype=np.float64, ensure_all_finite=False, ensure_min_samples=2 if reset else 1
+    )
+    if need_y:
+        X, y = validate_data(est, X, y, reset=reset, multi_output=True, y_numeric=True, **kw)
+    else:
+        X = validate_data(est, X, reset=reset, **kw)
+    us = [np.ascontiguousarray(X)]
+    if y is None:
+        return us, None, False, False
+    y2, one_d = _outputs_2d(y, "y")
+    if y2.shape[0] != us[0].shape[0]:
+        raise ValueError(f"X has {us[0].shape[0]} samples but y has {y2.shape[0]}")
+    return us, [y2], False, one_d
+
+
+def _shape_back(outs: List[np.ndarray], was_list: bool, one_d: bool) -> Any:
+    outs = [o[:, 0] if one_d else o for o in outs]
+    return outs if was_list else outs[0]
+
+
+def _labels(v: Sequence[Optional[int]]) -> np.ndarray:
+    return np.array([-1 if a is None else a for a in v], dtype=np.int64)
+
+
+class _ModelEstimator(BaseEstimator):
+    """What both estimators share: the fitted model's common attributes, ``save`` and
+    ``from_model``."""
+
+    _kind = ""
+
+    def _set_common(self, model: Model, report: Optional[Dict[str, Any]], q: int, one_d: bool) -> Dict[str, Any]:
+        self.model_ = model
+        self.n_outputs_ = q
+        self.y_1d_ = one_d
+        self.n_modes_ = model.n_modes
+        self.partition_weights_ = model.partition_weights
+        self.partition_biases_ = model.partition_biases
+        self.report_ = report
+        return model.parameters()
+
+    def _set_fitted(self, model: Model, report: Optional[Dict[str, Any]], q: int, one_d: bool) -> None:
+        raise NotImplementedError
+
+    @classmethod
+    def _hyper_from(cls, model: Model) -> Dict[str, Any]:
+        raise NotImplementedError
+
+    @classmethod
+    def from_model(cls, model: Union[Model, str], dt: float = 1.0) -> Any:
+        """A fitted estimator from a model (a :class:`Model` or the path of a JSON file written
+        by ``pwa identify`` or :meth:`save`). Hyperparameters that the model fixes are the
+        model's; report attributes (``assignment_``, ``selection_``, ...) are absent."""
+        if not isinstance(model, Model):
+            model = Model.load(str(model))
+        if model.kind != cls._kind:
+            raise ValueError(f"the model is a {model.kind} model, not a {cls._kind} model")
+        est = cls(dt=dt, **cls._hyper_from(model))
+        est.n_features_in_ = model.n_inputs
+        est._set_fitted(model, None, model.n_outputs, False)
+        return est
+
+    def save(self, path: str) -> None:
+        """Write the fitted model as JSON (readable by ``pwa predict`` and :meth:`from_model`)."""
+        check_is_fitted(self)
+        self.model_.save(str(path))
+
+
+class PwarxRegressor(RegressorMixin, _ModelEstimator):
+    """Piecewise-affine ARX regression (paper eqs. 3-5, Section 2.2-2.3).
+
+    ``y(t) = theta_i^T [r(t); 1]`` in region ``i`` of a polyhedral partition of the regressor
+    ``r(t) = [y(t-1) .. y(t-na); u(t-nk) .. u(t-nk-nb)]``; ``na = 0`` is a static
+    piecewise-affine regression of ``y`` on ``X``. ``fit`` runs the library's pipeline:
+    local least-squares candidates (``neighbours`` nearest regressors each), the certified
+    selection of at most ``modes`` of them (``outlier_cost`` rho makes observations no submodel
+    explains below rho outliers), a multi-class linear SVM partition and a refit.
+
+    Parameters mirror ``pwa identify``'s options: ``loss`` is ``"squared"``, ``"absolute"`` or
+    ``"huber"`` (threshold ``huber_delta``); ``candidates`` (with ``seed``) uses a random subset
+    of that many regressors as candidate centres; ``dt`` is the sample period (seconds);
+    ``gap`` and ``solver`` go to the selection; ``refine_passes`` and ``relabel_by_partition``
+    to the pipeline (``pwa_ident::arx::ArxConfig``).
+
+    Fitted attributes: ``model_`` (:class:`Model`, JSON-compatible with the command line),
+    ``n_features_in_`` (p), ``n_outputs_`` (q), ``n_modes_``, ``thetas_`` (``s x (m+1) x q``,
+    last row affine), ``partition_weights_`` and ``partition_biases_`` (region ``i`` maximizes
+    ``W[i] . r + b[i]``), ``assignment_`` (per regressor row, the selection's mode, ``-1`` =
+    outlier), ``modes_`` (final labels), ``origin_`` (``(trial, t)`` of each row), ``counts_``,
+    ``outliers_``, ``selection_`` (:class:`Selection`: cost, bound, gap, status) and ``report_``
+    (the library's report as a dict).
+    """
+
+    def __init__(
+        self,
+        modes: int = 2,
+        na: int = 1,
+        nb: int = 0,
+        nk: int = 0,
+        neighbours: Optional[int] = None,
+        loss: str = "squared",
+        huber_delta: float = 1.0,
+        outlier_cost: Optional[float] = None,
+        candidates: Optional[int] = None,
+        seed: int = 0,
+        dt: float = 1.0,
+        gap: float = 1e-6,
+        solver: str = "auto",
+        refine_passes: int = 1,
+        relabel_by_partition: bool = True,
+    ) -> None:
+        self.modes = modes
+        self.na = na
+        self.nb = nb
+        self.nk = nk
+        self.neighbours = neighbours
+        self.loss = loss
+        self.huber_delta = huber_delta
+        self.outlier_cost = outlier_cost
+        self.candidates = candidates
+        self.seed = seed
+        self.dt = dt
+        self.gap = gap
+        self.solver = solver
+        self.refine_passes = refine_passes
+        self.relabel_by_partition = relabel_by_partition
+
+    def _config(self) -> Dict[str, Any]:
+        """The library's ``ArxConfig`` (as ``pwa identify`` builds it from the same options)."""
+        if self.loss == "huber":
+            loss: Any = {"huber": {"delta": self.huber_delta}}
+        else:
+            loss = self.loss
+        sampling: Any = "all"
+        if self.candidates is not None:
+            sampling = {"random": {"count": self.candidates, "seed": self.seed}}
+        return {
+            "regressor": {"na": self.na, "nb": self.nb, "nk": self.nk},
+            "candidates": {"neighbours": self.neighbours, "sampling": sampling},
+            "loss": loss,
+            "select": {
+                "modes": self.modes,
+                "outlier_cost": self.outlier_cost,
+                "gap_tolerance": self.gap,
+                "solver": self.solver,
+            },
+            "refine_passes": self.refine_passes,
+            "relabel_by_partition": self.relabel_by_partition,
+        }
+
+    def fit(self, X: Trials, y: Any) -> "PwarxRegressor":
+        """Identify the model from inputs ``X`` and outputs ``y`` (one trial or lists of trials).
+
+        Raises ``ValueError`` with the library's message for bad data (NaN, too short trials,
+        mismatched shapes, an empty list of trials) or settings (``modes = 0``, ...).
+        """
+        us, ys, _, one_d = _trials(self, X, y, reset=True)
+        assert ys is not None
+        model, report = _native.identify_arx(us, ys, float(self.dt), settings_json(self._config()))
+        self._set_fitted(model, report, ys[0].shape[1] if ys else 1, one_d)
+        return self
+
+    _kind = "pwarx"
+
+    def _set_fitted(self, model: Model, report: Optional[Dict[str, Any]], q: int, one_d: bool) -> None:
+        params = self._set_common(model, report, q, one_d)
+        self.thetas_ = np.stack(params["thetas"])
+        self.first_time_ = max(params["na"], params["nk"] + params["nb"])
+        if report is not None:
+            self.assignment_ = _labels(report["assignment"])
+            self.modes_ = _labels(report["modes"])
+            self.origin_ = np.array(report["origin"], dtype=np.int64).reshape(-1, 2)
+            self.counts_ = np.array(report["counts"], dtype=np.int64)
+            self.outliers_ = np.array(report["outliers"], dtype=np.int64)
+            self.selection_ = Selection.from_dict(report["selection"])
+
+    @classmethod
+    def _hyper_from(cls, model: Model) -> Dict[str, Any]:
+        p = model.parameters()
+        return {"modes": model.n_modes, "na": p["na"], "nb": p["nb"], "nk": p["nk"]}
+
+    def predict(self, X: Trials, y: Any = None, y_init: Any = None) -> Any:
+        """Outputs for inputs ``X`` (one trial or a list of trials), same shape as the fitted ``y``.
+
+        With measured outputs ``y``: one-step-ahead prediction (the regressor holds measured past
+        outputs). Without: free-run simulation, the past outputs being the model's own, started
+        from ``y_init`` (``max(na, nk + nb)`` rows; default zeros). Rows before that first time
+        repeat the measured (or initial) outputs, which the regressor needs.
+        """
+        check_is_fitted(self)
+        us, ys, was_list, _ = _trials(self, X, y, reset=False, need_y=y is not None)
+        t0 = self.first_time_
+        outs = []
+        if ys is not None:
+            preds, _, origin = self.model_.predict_one_step(us, ys)
+            for k, yk in enumerate(ys):
+                o = yk.copy()
+                rows = origin[:, 0] == k
+                o[origin[rows, 1]] = preds[rows]
+                outs.append(o)
+        else:
+            inits = y_init if isinstance(y_init, (list, tuple)) else [y_init] * len(us)
+            for u, yi in zip(us, inits):
+                if yi is None:
+                    yi = np.zeros((t0, self.n_outputs_))
+                else:
+                    yi, _ = _outputs_2d(yi, "y_init")
+                outs.append(self.model_.simulate(u, yi)[0])
+        return _shape_back(outs, was_list, self.y_1d_)
+
+    def score(self, X: Trials, y: Any, sample_weight: Any = None) -> float:
+        """R^2 of the one-step-ahead prediction (``predict(X, y)``) over the predicted rows."""
+        check_is_fitted(self)
+        pred = self.predict(X, y)
+        if not isinstance(pred, list):
+            pred, y = [pred], [y]
+        t0 = self.first_time_
+        yt = np.concatenate([np.asarray(v, dtype=np.float64)[t0:] for v in y])
+        yp = np.concatenate([np.asarray(v)[t0:] for v in pred])
+        return float(r2_score(yt, yp, sample_weight=sample_weight))
+
+    def modes_of(self, X: Trials, y: Any) -> Any:
+        """The mode (region of the partition) of every regressor row of the data, per trial;
+        ``-1`` before the first time."""
+        check_is_fitted(self)
+        us, ys, was_list, _ = _trials(self, X, y, reset=False)
+        _, modes, origin = self.model_.predict_one_step(us, ys)
+        outs = []
+        for k, u in enumerate(us):
+            m = np.full(u.shape[0], -1, dtype=np.int64)
+            rows = origin[:, 0] == k
+            m[origin[rows, 1]] = modes[rows]
+            outs.append(m)
+        return outs if was_list else outs[0]
+
+    def __sklearn_tags__(self):  # type: ignore[no-untyped-def]
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        tags.target_tags.single_output = True
+        return tags
+
+
+class StateSpacePwa(RegressorMixin, _ModelEstimator):
+    """State-space PWA identification (paper eqs. 1-2): modes ``x(t+1) = A_i x + B_i u + g_i``,
+    ``y = C_i x + D_i u + h_i``, switched by a polyhedral partition of ``[x; u]``
+    (``partition_domain="state_input"``) or ``x`` (``"state_only"``).
+
+    ``fit`` runs the library's pipeline: subspace identification (order ``order``) of every
+    segment of ``segment`` samples (every ``stride``), the certified selection of at most
+    ``modes`` of them, a common state basis, the refit and the SVM partition
+    (``pwa_ident::ss::SsConfig``; ``window`` is the output window of the state estimate).
+
+    Fitted attributes: ``model_``, ``n_features_in_`` (p), ``n_outputs_`` (q), ``n_modes_``,
+    ``submodels_`` (list of dicts ``a, b, c, d, g, h``), ``partition_weights_``,
+    ``partition_biases_``, ``assignment_`` (per observation, ``-1`` = outlier), ``observations_``
+    (``(trial, t)``), ``states_`` (estimated states, NaN rows for outliers), ``selection_``,
+    ``misclassification_`` (against ``true_modes`` given to ``fit``, else None), ``report_``.
+    """
+
+    def __init__(
+        self,
+        modes: int = 2,
+        order: int = 2,
+        segment: int = 20,
+        stride: int = 1,
+        window: Optional[int] = None,
+        outlier_cost: Optional[float] = None,
+        partition_domain: str = "state_input",
+        dt: float = 1.0,
+        gap: float = 1e-6,
+        solver: str = "auto",
+        refit: bool = True,
+        normalize_outputs: bool = True,
+    ) -> None:
+        self.modes = modes
+        self.order = order
+        self.segment = segment
+        self.stride = stride
+        self.window = window
+        self.outlier_cost = outlier_cost
+        self.partition_domain = partition_domain
+        self.dt = dt
+        self.gap = gap
+        self.solver = solver
+        self.refit = refit
+        self.normalize_outputs = normalize_outputs
+
+    def _config(self) -> Dict[str, Any]:
+        """The library's ``SsConfig`` (as ``pwa identify --form ss`` builds it)."""
+        return {
+            "order": self.order,
+            "segment": self.segment,
+            "stride": self.stride,
+            "window": self.window,
+            "modes": self.modes,
+            "outlier_cost": self.outlier_cost,
+            "partition_domain": self.partition_domain,
+            "normalize_outputs": self.normalize_outputs,
+            "refit": self.refit,
+            "solver": self.solver,
+            "gap_tolerance": self.gap,
+        }
+
+    def fit(self, X: Trials, y: Any, true_modes: Any = None) -> "StateSpacePwa":
+        """Identify the model from inputs ``X`` and outputs ``y`` (one trial or lists); optional
+        ``true_modes`` (int array per trial) only score the result (``misclassification_``)."""
+        us, ys, was_list, one_d = _trials(self, X, y, reset=True)
+        assert ys is not None
+        truth = None
+        if true_modes is not None:
+            tm = true_modes if was_list else [true_modes]
+            truth = [None if m is None else [int(v) for v in np.asarray(m).ravel()] for m in tm]
+        model, report = _native.identify_ss(
+            us, ys, float(self.dt), settings_json(self._config()), truth
+        )
+        self._set_fitted(model, report, ys[0].shape[1] if ys else 1, one_d)
+        return self
+
+    _kind = "state_space"
+
+    def _set_fitted(self, model: Model, report: Optional[Dict[str, Any]], q: int, one_d: bool) -> None:
+        params = self._set_common(model, report, q, one_d)
+        self.submodels_ = params["submodels"]
+        if report is not None:
+            sel = Selection.from_dict(report["selection"])
+            self.selection_ = sel
+            self.assignment_ = sel.assignment
+            self.observations_ = np.array(report["observations"], dtype=np.int64).reshape(-1, 2)
+            n = self.submodels_[0]["a"].shape[0]
+            self.states_ = np.array(
+                [[np.nan] * n if s is None else s for s in report["states"]], dtype=np.float64
+            ).reshape(-1, n)
+            self.misclassification_ = report.get("misclassification")
+
+    @classmethod
+    def _hyper_from(cls, model: Model) -> Dict[str, Any]:
+        p = model.parameters()
+        order = p["submodels"][0]["a"].shape[0]
+        return {"modes": model.n_modes, "order": order, "partition_domain": p["partition_domain"]}
+
+    def simulate(self, X: Trials, x0: Any) -> Dict[str, Any]:
+        """Free run from the state ``x0`` (n) under inputs ``X`` (T x p): a dict with ``states``
+        (``(T+1) x n``), ``outputs`` (``T x q``) and ``modes`` (T)."""
+        check_is_fitted(self)
+        u = _trials(self, X, None, reset=False, need_y=False)[0][0]
+        states, outputs, modes = self.model_.simulate_states(
+            np.ascontiguousarray(np.asarray(x0, dtype=np.float64)), u
+        )
+        return {"states": states, "outputs": outputs, "modes": modes}
+
+    def predict(self, X: Trials, y: Any = None, x0: Any = None) -> Any:
+        """Outputs for inputs ``X``: free run from the state ``x0`` when given.
+
+        Without ``x0`` the state must be estimated from measured outputs ``y``: that library
+        call (``PwaStateSpaceModel`` estimate state / one-step predict, issue 13) does not
+        exist yet, so this raises ``NotImplementedError``.
+        """
+        check_is_fitted(self)
+        if x0 is None:
+            # PLACEHOLDER(issue 13): wire to the library's state estimate / one-step prediction.
+            raise NotImplementedError(
+                "StateSpacePwa.predict without x0 needs the library call that estimates the "
+                "state from measured outputs (PwaStateSpaceModel one-step predict / estimate "
+                "state, issue 13), which does not exist yet; give x0 for a free run"
+            )
+        out = self.simulate(X, x0)["outputs"]
+        return out[:, 0] if self.y_1d_ else out
+
+    def classify(self, X: Trials, y: Any = None, states: Any = None) -> np.ndarray:
+        """The mode of each sample. With ``states`` (T x n): the partition at ``[x; u]`` (or
+        ``x``), by the library (``PwaStateSpaceModel::mode``). From measured outputs ``y``
+        alone it needs the library's classification (issue 13): ``NotImplementedError``."""
+        check_is_fitted(self)
+        u = _trials(self, X, None, reset=False, need_y=False)[0][0]
+        if states is None:
+            # PLACEHOLDER(issue 13): wire to the library's PwaStateSpaceModel classify.
+            raise NotImplementedError(
+                "StateSpacePwa.classify from outputs needs the library call that classifies "
+                "samples of new data (PwaStateSpaceModel classify / estimate state, issue 13), "
+                "which does not exist yet; give the states"
+            )
+        x = np.ascontiguousarray(np.asarray(states, dtype=np.float64))
+        return self.model_.modes_of_states(x, u)
+
+    def score(self, X: Trials, y: Any, sample_weight: Any = None) -> float:
+        """R^2 of the one-step-ahead prediction: needs the library's one-step prediction of
+        state-space models (issue 13), so this raises ``NotImplementedError`` for now."""
+        # PLACEHOLDER(issue 13): one-step prediction of state-space models.
+        raise NotImplementedError(
+            "StateSpacePwa.score needs one-step prediction of state-space models "
+            "(PwaStateSpaceModel one-step predict, issue 13), which does not exist yet"
+        )
+
+    def to_hybrid(self, u_ref: Any = None) -> HybridSystem:
+        """The continuous-time PWA hybrid system of the fitted model (sampled every ``dt``):
+        ``hybrid_sim::discrete_to_hybrid``; a state-input partition is frozen at ``u_ref``."""
+        check_is_fitted(self)
+        u = None if u_ref is None else np.asarray(u_ref, dtype=np.float64).ravel()
+        return HybridSystem.from_model(self.model_, float(self.dt), u)
