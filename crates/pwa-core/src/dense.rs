@@ -25,6 +25,10 @@
 //!   (Van Loan 1978). With `u(s) = sum_k U_k s^k / k!`, the solution of `x' = A x + B u + c` is
 //!   `x(h) = Phi x(0) + Gamma_0 (B U_0 + c) + sum_{k>=1} Gamma_k B U_k`.
 //! - [`left_inverse`]: `(C^T C)^-1 C^T` of a full-column-rank `C`.
+//! - [`lstsq`] and [`pseudo_inverse`]: minimum-norm least squares and the pseudo-inverse by a
+//!   truncated thin SVD (faer's), for rank-deficient or larger problems (regressions of the
+//!   identification, observability matrices); [`to_faer`] and [`to_ndarray`] are the one
+//!   bridge between the workspace's `ndarray` arrays and faer's matrices.
 //! - [`gauss_legendre`]: quadrature nodes and weights on `[0, 1]`.
 //!
 //! ```
@@ -44,6 +48,7 @@
 //! assert_eq!(y, [4.0, 6.0]);
 //! ```
 
+use faer::{Mat, MatRef};
 use ndarray::{Array2, ArrayView2};
 
 /// A dense computation failed: which function, and why.
@@ -701,4 +706,88 @@ pub fn left_inverse(c: ArrayView2<'_, f64>) -> Result<Array2<f64>, DenseError> {
     let (q, n) = c.dim();
     let v = left_inverse_rm(q, n, &to_rm(c))?;
     Ok(Array2::from_shape_vec((n, q), v).expect("shape"))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Least squares by a truncated SVD (faer).
+
+/// Copies an `ndarray` matrix into a faer matrix.
+pub fn to_faer(a: ArrayView2<'_, f64>) -> Mat<f64> {
+    Mat::from_fn(a.nrows(), a.ncols(), |r, c| a[(r, c)])
+}
+
+/// Copies a faer matrix into an `ndarray` matrix.
+pub fn to_ndarray(a: MatRef<'_, f64>) -> Array2<f64> {
+    Array2::from_shape_fn((a.nrows(), a.ncols()), |(r, c)| a[(r, c)])
+}
+
+/// Minimum-norm least squares `argmin ||a x - b||` through a thin SVD of `a`, discarding
+/// singular values `<= tol * s_max`; returns the solution (`ncols(a) x ncols(b)`) and the
+/// numerical rank of `a`. An empty `a` gives a zero solution of rank 0. Errors when the rows
+/// of `a` and `b` differ or the SVD does not converge (non-finite entries).
+///
+/// ```
+/// use faer::mat;
+/// use pwa_core::dense::lstsq;
+/// // Rank 1: the minimum-norm solution splits the weight evenly.
+/// let a = mat![[1.0, 1.0], [1.0, 1.0]];
+/// let b = mat![[2.0], [2.0]];
+/// let (x, rank) = lstsq(a.as_ref(), b.as_ref(), 1e-12).unwrap();
+/// assert_eq!(rank, 1);
+/// assert!((x[(0, 0)] - 1.0).abs() < 1e-14 && (x[(1, 0)] - 1.0).abs() < 1e-14);
+/// ```
+pub fn lstsq(
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    tol: f64,
+) -> Result<(Mat<f64>, usize), DenseError> {
+    let (m, n) = a.shape();
+    if b.nrows() != m {
+        return Err(fail(
+            "lstsq",
+            format!("the matrix has {m} rows, the right-hand side {}", b.nrows()),
+        ));
+    }
+    let k = b.ncols();
+    if m == 0 || n == 0 {
+        return Ok((Mat::zeros(n, k), 0));
+    }
+    let svd = a
+        .thin_svd()
+        .map_err(|e| fail("lstsq", format!("the SVD did not converge: {e:?}")))?;
+    let s = svd.S().column_vector();
+    let smax = (0..s.nrows()).map(|i| s[i]).fold(0.0, f64::max);
+    let (u, v) = (svd.U(), svd.V());
+    let mut x = Mat::<f64>::zeros(n, k);
+    let mut rank = 0;
+    for idx in 0..s.nrows() {
+        let si = s[idx];
+        if si <= tol * smax || si == 0.0 {
+            continue;
+        }
+        rank += 1;
+        for col in 0..k {
+            let mut coef = 0.0;
+            for r in 0..m {
+                coef += u[(r, idx)] * b[(r, col)];
+            }
+            coef /= si;
+            for r in 0..n {
+                x[(r, col)] += v[(r, idx)] * coef;
+            }
+        }
+    }
+    Ok((x, rank))
+}
+
+/// Pseudo-inverse (`ncols x nrows`) by a thin SVD, singular values `<= tol * s_max` dropped;
+/// returns it with the numerical rank. [`lstsq`] against the identity.
+pub fn pseudo_inverse(
+    a: ArrayView2<'_, f64>,
+    tol: f64,
+) -> Result<(Array2<f64>, usize), DenseError> {
+    let rows = a.nrows();
+    let eye = Mat::<f64>::identity(rows, rows);
+    let (x, rank) = lstsq(to_faer(a).as_ref(), eye.as_ref(), tol)?;
+    Ok((to_ndarray(x.as_ref()), rank))
 }

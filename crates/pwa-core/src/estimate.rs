@@ -20,7 +20,6 @@
 //! For a PWA model, [`crate::PwaStateSpaceModel::estimate_state`] picks, among its submodels,
 //! the one whose estimate the partition agrees with (see there).
 
-use faer::Mat;
 use ndarray::{Array1, Array2, ArrayView1, ArrayView2};
 
 use crate::error::{CoreError, Result};
@@ -52,36 +51,12 @@ pub struct WindowObserver {
     rank: usize,
 }
 
-/// Pseudo-inverse by a thin SVD, singular values `<= tol * s_max` dropped; returns the rank.
+/// Pseudo-inverse of the observability matrix ([`crate::dense::pseudo_inverse`]).
 fn pseudo_inverse(m: ArrayView2<f64>, tol: f64) -> Result<(Array2<f64>, usize)> {
-    let (rows, cols) = m.dim();
-    if rows == 0 || cols == 0 {
-        return Ok((Array2::zeros((cols, rows)), 0));
-    }
-    let fm = Mat::<f64>::from_fn(rows, cols, |r, c| m[(r, c)]);
-    let svd = fm.thin_svd().map_err(|e| CoreError::Degenerate {
+    crate::dense::pseudo_inverse(m, tol).map_err(|e| CoreError::Degenerate {
         what: "observability matrix".into(),
-        reason: format!("its SVD did not converge: {e:?}"),
-    })?;
-    let s = svd.S().column_vector();
-    let smax = (0..s.nrows()).map(|i| s[i]).fold(0.0, f64::max);
-    let (u, v) = (svd.U(), svd.V());
-    let mut x = Array2::<f64>::zeros((cols, rows));
-    let mut rank = 0;
-    for idx in 0..s.nrows() {
-        let si = s[idx];
-        if si <= tol * smax || si == 0.0 {
-            continue;
-        }
-        rank += 1;
-        for col in 0..rows {
-            let coef = u[(col, idx)] / si;
-            for r in 0..cols {
-                x[(r, col)] += v[(r, idx)] * coef;
-            }
-        }
-    }
-    Ok((x, rank))
+        reason: e.reason,
+    })
 }
 
 impl WindowObserver {

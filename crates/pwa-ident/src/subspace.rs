@@ -443,56 +443,18 @@ pub(crate) fn check_finite(what: &'static str, v: ArrayView2<'_, f64>) -> Result
 // Dense helpers: the one place where ndarray and faer meet in this module and `ss`.
 // ---------------------------------------------------------------------------------------
 
-/// Copies an ndarray matrix into a faer matrix.
-pub(crate) fn to_faer(a: ArrayView2<'_, f64>) -> Mat<f64> {
-    Mat::from_fn(a.nrows(), a.ncols(), |r, c| a[(r, c)])
-}
+pub(crate) use pwa_core::dense::{to_faer, to_ndarray};
 
-/// Copies a faer matrix into an ndarray matrix.
-pub(crate) fn to_ndarray(a: MatRef<'_, f64>) -> Array2<f64> {
-    Array2::from_shape_fn((a.nrows(), a.ncols()), |(r, c)| a[(r, c)])
-}
-
-/// Minimum-norm least squares `argmin ||a x - b||` through a thin SVD, discarding singular
-/// values below `tol * s_max`; returns the solution and the numerical rank of `a`.
+/// Minimum-norm least squares ([`pwa_core::dense::lstsq`]); a failed SVD makes the data
+/// unidentifiable.
 pub(crate) fn lstsq(
     a: MatRef<'_, f64>,
     b: MatRef<'_, f64>,
     tol: f64,
 ) -> Result<(Mat<f64>, usize), IdentError> {
-    let (m, n) = a.shape();
-    assert_eq!(b.nrows(), m, "lstsq: row mismatch");
-    let k = b.ncols();
-    if m == 0 || n == 0 {
-        return Ok((Mat::zeros(n, k), 0));
-    }
-    let svd = a.thin_svd().map_err(|e| IdentError::Unidentifiable {
-        reason: format!("least-squares SVD did not converge: {e:?}"),
-    })?;
-    let s = svd.S().column_vector();
-    let smax = (0..s.nrows()).map(|i| s[i]).fold(0.0, f64::max);
-    let u = svd.U();
-    let v = svd.V();
-    let mut x = Mat::<f64>::zeros(n, k);
-    let mut rank = 0;
-    for idx in 0..s.nrows() {
-        let si = s[idx];
-        if si <= tol * smax || si == 0.0 {
-            continue;
-        }
-        rank += 1;
-        for col in 0..k {
-            let mut coef = 0.0;
-            for r in 0..m {
-                coef += u[(r, idx)] * b[(r, col)];
-            }
-            coef /= si;
-            for r in 0..n {
-                x[(r, col)] += v[(r, idx)] * coef;
-            }
-        }
-    }
-    Ok((x, rank))
+    pwa_core::dense::lstsq(a, b, tol).map_err(|e| IdentError::Unidentifiable {
+        reason: format!("least squares: {}", e.reason),
+    })
 }
 
 /// Eigenvalues of a small square matrix as (re, im) pairs, sorted by (re, im).

@@ -245,34 +245,13 @@ fn brute_force_binary(x: &Array2<f64>, y: &[f64], c: &[f64], eps: f64) -> (Array
     best.expect("some active set satisfies the KKT conditions")
 }
 
-/// Gaussian elimination with partial pivoting; `None` if singular.
-fn gauss_solve(mut a: Array2<f64>, mut r: Array1<f64>) -> Option<Array1<f64>> {
+/// Solves `a x = r` by `pwa_core::dense::solve` (LU with partial pivoting); `None` if singular.
+fn gauss_solve(a: Array2<f64>, r: Array1<f64>) -> Option<Array1<f64>> {
     let n = r.len();
-    for col in 0..n {
-        let piv = (col..n).max_by(|&i, &j| a[[i, col]].abs().total_cmp(&a[[j, col]].abs()))?;
-        if a[[piv, col]].abs() < 1e-12 {
-            return None;
-        }
-        for k in 0..n {
-            a.swap([col, k], [piv, k]);
-        }
-        r.swap(col, piv);
-        for i in col + 1..n {
-            let f = a[[i, col]] / a[[col, col]];
-            for k in col..n {
-                a[[i, k]] -= f * a[[col, k]];
-            }
-            r[i] -= f * r[col];
-        }
-    }
-    for col in (0..n).rev() {
-        let mut v = r[col];
-        for k in col + 1..n {
-            v -= a[[col, k]] * r[k];
-        }
-        r[col] = v / a[[col, col]];
-    }
-    Some(r)
+    let a: Vec<f64> = a.iter().copied().collect();
+    let mut x = r.to_vec();
+    pwa_core::dense::solve(n, 1, &a, &mut x).ok()?;
+    Some(Array1::from(x))
 }
 
 #[test]
