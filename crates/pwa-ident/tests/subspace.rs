@@ -83,35 +83,10 @@ fn random_system(seed: u64, n: usize, p: usize, q: usize) -> Truth {
 }
 
 fn invert(m: &Array2<f64>) -> Array2<f64> {
-    // Gauss-Jordan with partial pivoting (small matrices only).
     let n = m.nrows();
-    let mut a = m.clone();
-    let mut inv = Array2::<f64>::eye(n);
-    for col in 0..n {
-        let piv = (col..n)
-            .max_by(|&i, &j| a[(i, col)].abs().partial_cmp(&a[(j, col)].abs()).unwrap())
-            .unwrap();
-        for k in 0..n {
-            a.swap((col, k), (piv, k));
-            inv.swap((col, k), (piv, k));
-        }
-        let d = a[(col, col)];
-        assert!(d.abs() > 1e-12, "singular matrix in test");
-        for k in 0..n {
-            a[(col, k)] /= d;
-            inv[(col, k)] /= d;
-        }
-        for r in 0..n {
-            if r != col {
-                let f = a[(r, col)];
-                for k in 0..n {
-                    a[(r, k)] -= f * a[(col, k)];
-                    inv[(r, k)] -= f * inv[(col, k)];
-                }
-            }
-        }
-    }
-    inv
+    let v = pwa_core::dense::inverse(n, m.as_standard_layout().as_slice().unwrap())
+        .expect("an invertible matrix in the test");
+    Array2::from_shape_vec((n, n), v).unwrap()
 }
 
 /// Simulates the truth from its x0 with white Gaussian input; adds output noise `sigma`.
