@@ -162,10 +162,16 @@ struct Row {
     samples: usize,
     /// Assignment (eq. 9) misclassification on the training split.
     assign_train: f64,
+    /// Learned partition applied to the identification's own state estimates of the training
+    /// split (`SsReport::partition_misclassification`).
+    part_train: f64,
     /// Learned partition on the test split: all, steps without / with a transition.
     part_test: [f64; 3],
     /// True partition on the same noisy test data (state estimated by the true model).
     true_test: [f64; 3],
+    /// Learned minus true partition's test misclassification (the worst row: the largest
+    /// difference over the seeds, not the difference of the worst values).
+    excess: f64,
     /// Share of test steps with a transition in their interval.
     transition_share: f64,
     /// Hopper: largest |h(v) - l| of the learned line over the test velocity range (mm).
@@ -181,6 +187,11 @@ struct Row {
     clean_trained_test: f64,
     /// Identification wall time (s).
     seconds: f64,
+    /// Processor time of the identification, user + system over all threads (s): on a shared
+    /// machine the wall time grows with the load, this much less.
+    cpu_seconds: f64,
+    /// Wall time of the selection (eq. 8) alone (s).
+    select_seconds: f64,
     /// Peak resident memory during the identification (MiB).
     peak_mib: f64,
     /// Relative gap of the selection and its status.
@@ -189,6 +200,20 @@ struct Row {
     lp_fractional: bool,
     /// Warnings the pipeline reported.
     warnings: usize,
+}
+
+/// User + system processor time of this process so far (s), from /proc/self/stat (fields 14
+/// and 15, in USER_HZ = 100 ticks per second on Linux).
+fn cpu_time() -> f64 {
+    std::fs::read_to_string("/proc/self/stat")
+        .ok()
+        .and_then(|s| {
+            // The command name (field 2) may hold spaces: count from the closing parenthesis.
+            let rest = &s[s.rfind(')')? + 2..];
+            let f: Vec<&str> = rest.split_whitespace().collect();
+            Some((f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?) / 100.0)
+        })
+        .unwrap_or(f64::NAN)
 }
 
 fn reset_peak() {
@@ -275,8 +300,10 @@ fn nan_row(case: &str, seed: u64) -> Row {
         seed,
         samples: 0,
         assign_train: f64::NAN,
+        part_train: f64::NAN,
         part_test: [f64::NAN; 3],
         true_test: [f64::NAN; 3],
+        excess: f64::NAN,
         transition_share: f64::NAN,
         line_mm: f64::NAN,
         eigenvalues: f64::NAN,
@@ -284,6 +311,8 @@ fn nan_row(case: &str, seed: u64) -> Row {
         params: f64::NAN,
         clean_trained_test: f64::NAN,
         seconds: f64::NAN,
+        cpu_seconds: f64::NAN,
+        select_seconds: f64::NAN,
         peak_mib: f64::NAN,
         gap: f64::NAN,
         status: String::new(),
@@ -307,15 +336,18 @@ fn score_ss(
     let mut row = nan_row(case, seed);
     row.samples = train.n_samples();
     reset_peak();
-    let clock = Instant::now();
+    let (clock, cpu) = (Instant::now(), cpu_time());
     let (model, report) = identify_ss(train, config)?;
     row.seconds = clock.elapsed().as_secs_f64();
+    row.cpu_seconds = cpu_time() - cpu;
+    row.select_seconds = report.seconds[2];
     row.peak_mib = peak_mib();
     row.gap = report.selection.gap;
     row.status = format!("{:?}", report.selection.status);
     row.lp_fractional = report.selection.lp_fractional;
     row.warnings = report.warnings.len();
     row.assign_train = report.misclassification.unwrap_or(f64::NAN);
+    row.part_train = report.partition_misclassification.unwrap_or(f64::NAN);
     // Mode matching from the training assignment.
     let train_truth: Vec<usize> = report
         .observations
@@ -348,6 +380,7 @@ fn score_ss(
     row.part_test = split_mis(&est.modes, &tm, &trans);
     let tru = truth.estimate_states(test, Some(cw))?;
     row.true_test = split_mis(&tru.modes, &tm, &trans);
+    row.excess = row.part_test[0] - row.true_test[0];
     if let Some(l) = guard
         && model.n_modes() == 2
         && model.partition.dim() == 2
@@ -520,11 +553,11 @@ fn run_generic(
 fn arx_scores(
     set: &ArxDataSet,
     config: &ArxConfig,
-) -> anyhow::Result<(f64, f64, f64, pwa_ident::arx::ArxReport, f64, f64)> {
+) -> anyhow::Result<(f64, f64, f64, pwa_ident::arx::ArxReport, [f64; 2], f64)> {
     reset_peak();
-    let clock = Instant::now();
+    let (clock, cpu) = (Instant::now(), cpu_time());
     let (model, report) = identify(&set.train, config)?;
-    let seconds = clock.elapsed().as_secs_f64();
+    let seconds = [clock.elapsed().as_secs_f64(), cpu_time() - cpu];
     let peak = peak_mib();
     let PwaModel::Arx(model) = model else {
         bail!("not a PWARX model")
@@ -577,7 +610,8 @@ fn run_arx(case: &Case, seed: u64, overlay_json: &Option<String>) -> anyhow::Res
     row.part_test = [mis, f64::NAN, f64::NAN];
     row.true_test = [0.0, f64::NAN, f64::NAN];
     row.params = perr;
-    row.seconds = seconds;
+    row.seconds = seconds[0];
+    row.cpu_seconds = seconds[1];
     row.peak_mib = peak;
     row.gap = report.selection.gap;
     row.status = format!("{:?}", report.selection.status);
@@ -613,22 +647,24 @@ fn num(v: f64, prec: usize) -> String {
 
 fn header() {
     println!(
-        "| case | seed | assign % | part test % (steady / trans) | true part % (steady / trans) | trans % | line mm | eig % | markov % | params % | clean-trained % | s | MiB | gap | status |"
+        "| case | seed | assign % | part train % | part test % (steady / trans) | true part % (steady / trans) | excess pts | trans % | line mm | eig % | markov % | params % | clean-trained % | s (cpu s; selection s) | MiB | gap | status |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
 }
 
 fn print_row(r: &Row, seed: &str) {
     println!(
-        "| {} | {seed} | {} | {} ({} / {}) | {} ({} / {}) | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}{} |",
+        "| {} | {seed} | {} | {} | {} ({} / {}) | {} ({} / {}) | {} | {} | {} | {} | {} | {} | {} | {} ({}; {}) | {} | {} | {}{} |",
         r.case,
         pct(r.assign_train),
+        pct(r.part_train),
         pct(r.part_test[0]),
         pct(r.part_test[1]),
         pct(r.part_test[2]),
         pct(r.true_test[0]),
         pct(r.true_test[1]),
         pct(r.true_test[2]),
+        pct(r.excess),
         pct(r.transition_share),
         num(r.line_mm, 3),
         pct(r.eigenvalues),
@@ -636,6 +672,8 @@ fn print_row(r: &Row, seed: &str) {
         pct(r.params),
         pct(r.clean_trained_test),
         num(r.seconds, 1),
+        num(r.cpu_seconds, 1),
+        num(r.select_seconds, 1),
         num(r.peak_mib, 0),
         if r.gap.is_nan() {
             "-".into()
@@ -654,10 +692,12 @@ fn worst(rows: &[Row]) -> Row {
     let mx = |a: f64, b: f64| if a.is_nan() || b > a { b } else { a };
     for r in &rows[1..] {
         w.assign_train = mx(w.assign_train, r.assign_train);
+        w.part_train = mx(w.part_train, r.part_train);
         for k in 0..3 {
             w.part_test[k] = mx(w.part_test[k], r.part_test[k]);
             w.true_test[k] = mx(w.true_test[k], r.true_test[k]);
         }
+        w.excess = mx(w.excess, r.excess);
         w.transition_share = mx(w.transition_share, r.transition_share);
         w.line_mm = mx(w.line_mm, r.line_mm);
         w.eigenvalues = mx(w.eigenvalues, r.eigenvalues);
@@ -665,6 +705,8 @@ fn worst(rows: &[Row]) -> Row {
         w.params = mx(w.params, r.params);
         w.clean_trained_test = mx(w.clean_trained_test, r.clean_trained_test);
         w.seconds = mx(w.seconds, r.seconds);
+        w.cpu_seconds = mx(w.cpu_seconds, r.cpu_seconds);
+        w.select_seconds = mx(w.select_seconds, r.select_seconds);
         w.peak_mib = mx(w.peak_mib, r.peak_mib);
         w.gap = mx(w.gap, r.gap);
         if r.status != "Optimal" {

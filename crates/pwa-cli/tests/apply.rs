@@ -284,3 +284,102 @@ fn bad_input_names_what_is_wrong() {
         pred.to_str().unwrap(),
     ]));
 }
+
+/// The input/output form's assignment file on the fixture with 5 % gross outliers: one row per
+/// regressor row, the outlier flag on exactly the rows the outlier cost takes (loss = rho
+/// there), every true outlier flagged, and the modes of the other rows those of the truth.
+#[test]
+fn pwarx_assignment_file_flags_the_outliers() {
+    let dir = scratch("pwarx-assignment");
+    let data = fixture("pwarx", "pwarx_1d_outliers.csv");
+    let (model, assignment) = (dir.join("model.json"), dir.join("assignment.csv"));
+    // rho = (6 sigma)^2 with the fixture's noise sd 0.0174 (docs/pwarx.md).
+    let rho = (6.0f64 * 0.017_356_098_997_982_35).powi(2);
+    ok(&pwa(&[
+        "identify",
+        "--data",
+        data.to_str().unwrap(),
+        "--inputs",
+        "u",
+        "--outputs",
+        "y",
+        "--trial-column",
+        "trial",
+        "--na",
+        "1",
+        "--nb",
+        "0",
+        "--nk",
+        "1",
+        "--modes",
+        "3",
+        "--seed",
+        "7",
+        "--outlier-cost",
+        &rho.to_string(),
+        "--assignment",
+        assignment.to_str().unwrap(),
+        "-o",
+        model.to_str().unwrap(),
+    ]));
+    let (header, rows) = read_rows(&assignment);
+    assert_eq!(header, "trial,t,mode,loss,outlier,final_mode");
+    // 3 trials of 100 samples, one lag: rows t = 1..99.
+    assert_eq!(rows.len(), 3 * 99);
+    let spec = CsvSpec {
+        trial: Some("trial".into()),
+        mode: Some("mode".into()),
+        ..CsvSpec::new(&["u"], &["y"], 1.0)
+    };
+    let ds = load_csv(&data, &spec).unwrap();
+    // The fixture's outlier column, read directly.
+    let text = std::fs::read_to_string(&data).unwrap();
+    let true_outlier: std::collections::HashSet<(usize, usize)> = text
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[5] == "1").then(|| (f[0].parse().unwrap(), f[1].parse().unwrap()))
+        })
+        .collect();
+    let (mut flagged, mut confusion) = (0usize, [[0usize; 3]; 3]);
+    for r in &rows {
+        let (tr, t): (usize, usize) = (r[0].parse().unwrap(), r[1].parse().unwrap());
+        let loss: f64 = r[3].parse().unwrap();
+        if r[4] == "1" {
+            flagged += 1;
+            assert!(r[2].is_empty(), "an outlier has no mode: {r:?}");
+            assert_eq!(loss, rho, "an outlier's loss is the outlier cost: {r:?}");
+        } else {
+            assert!(loss.is_finite() && loss >= 0.0 && loss <= rho, "{r:?}");
+            assert!(
+                !true_outlier.contains(&(tr, t)),
+                "true outlier ({tr}, {t}) not flagged: {r:?}"
+            );
+            let m: usize = r[2].parse().unwrap();
+            confusion[m][ds.trials()[tr].modes().unwrap()[t]] += 1;
+        }
+    }
+    let true_rows = true_outlier.iter().filter(|&&(_, t)| t >= 1).count();
+    assert!(
+        flagged >= true_rows && flagged <= 3 * true_rows,
+        "{flagged} rows flagged for {true_rows} true outliers"
+    );
+    // Each learned mode is mostly one true mode, and the modes are distinct.
+    let mut matched = [false; 3];
+    let mut wrong = 0;
+    for row in &confusion {
+        let (best, &n) = row.iter().enumerate().max_by_key(|&(_, n)| *n).unwrap();
+        assert!(
+            !matched[best],
+            "two modes match true mode {best}: {confusion:?}"
+        );
+        matched[best] = true;
+        wrong += row.iter().sum::<usize>() - n;
+    }
+    let kept = rows.len() - flagged;
+    assert!(
+        wrong as f64 <= 0.05 * kept as f64,
+        "assignment confusion {confusion:?}"
+    );
+}

@@ -353,6 +353,21 @@ impl crate::PwaStateSpaceModel {
         start: usize,
         target: usize,
     ) -> Result<(usize, Array1<f64>)> {
+        let (_, _, x) = self.best_on_window(observers, u, y, start, target)?;
+        let x = checked_state(x, target)?;
+        Ok((self.mode(x.view(), u.row(target)), x))
+    }
+
+    /// The rule of [`Self::estimate_state`] on one window: (whether the partition agrees with
+    /// the submodel kept over the whole window, its misfit, its state at `target`).
+    fn best_on_window(
+        &self,
+        observers: &[WindowObserver],
+        u: ArrayView2<f64>,
+        y: ArrayView2<f64>,
+        start: usize,
+        target: usize,
+    ) -> Result<(bool, f64, Array1<f64>)> {
         let w = observers.first().map_or(1, WindowObserver::window);
         if start + w > y.nrows() || target < start || target >= start + w {
             return Err(CoreError::shape(
@@ -390,25 +405,14 @@ impl crate::PwaStateSpaceModel {
                 best = Some((agrees, misfit, at_target));
             }
         }
-        match best {
-            Some((_, _, x)) => {
-                if x.iter().any(|v| !v.is_finite()) {
-                    return Err(CoreError::Degenerate {
-                        what: format!("state estimate at sample {target}"),
-                        reason: "non-finite".into(),
-                    });
-                }
-                Ok((self.mode(x.view(), u.row(target)), x))
-            }
-            None => Err(CoreError::Degenerate {
-                what: "state estimate".into(),
-                reason: format!(
-                    "no submodel observes its {} states from {w} output sample(s): use a longer \
-                     window",
-                    self.n_states()
-                ),
-            }),
-        }
+        best.ok_or_else(|| CoreError::Degenerate {
+            what: "state estimate".into(),
+            reason: format!(
+                "no submodel observes its {} states from {w} output sample(s): use a longer \
+                 window",
+                self.n_states()
+            ),
+        })
     }
 
     fn window_for(&self, window: Option<usize>) -> Result<usize> {
@@ -457,10 +461,19 @@ impl crate::PwaStateSpaceModel {
     }
 
     /// The state and mode at every sample of every trial of `data`, estimated from its
-    /// outputs (the classification of new data): sample t uses the window starting at
-    /// `min(t, T - w)` (see [`Self::estimate_state`]), with outputs weighted by 1 / their
-    /// standard deviation over `data`. `window` defaults to the recorded
+    /// outputs (the classification of new data), with outputs weighted by 1 / their standard
+    /// deviation over `data`. `window` defaults to the recorded
     /// [`Self::estimate_window`](crate::PwaStateSpaceModel::estimate_window), else `ceil(n / q)`.
+    ///
+    /// When the window has more output samples than states (`q w > n`, so that a misfit can
+    /// tell a window that straddles a switch), sample t uses, of the windows that contain it
+    /// (starts `t - w + 1 ..= t` within the trial), the one whose estimate is best by the rule
+    /// of [`Self::estimate_state`]: a submodel the partition agrees with over the whole
+    /// window first, then the smallest misfit (ties keep the window starting at
+    /// `min(t, T - w)`). A window that starts at t straddles the next switch on w - 1 samples
+    /// before it; some window holding t lies in one mode unless a mode lasts less than w
+    /// samples. With `q w = n` every window fits exactly and sample t uses the window
+    /// starting at `min(t, T - w)`.
     ///
     /// Errors on a p/q mismatch, a window too short to observe the state, a trial with at most
     /// w samples, or an unobservable model.
@@ -476,10 +489,25 @@ impl crate::PwaStateSpaceModel {
         let mut states = Array2::zeros((total, self.n_states()));
         let mut origin = Vec::with_capacity(total);
         let mut modes = Vec::with_capacity(total);
+        let search = self.n_outputs() * w > self.n_states();
         for (k, tr) in data.trials().iter().enumerate() {
             let t_len = tr.len();
             for t in 0..t_len {
-                let (m, x) = self.estimate_state(&obs, tr.u(), tr.y(), t.min(t_len - w), t)?;
+                let first = t.min(t_len - w);
+                let mut best = self.best_on_window(&obs, tr.u(), tr.y(), first, t)?;
+                if search {
+                    for start in t.saturating_sub(w - 1)..=first {
+                        if start == first {
+                            continue;
+                        }
+                        let other = self.best_on_window(&obs, tr.u(), tr.y(), start, t)?;
+                        if (other.0 && !best.0) || (other.0 == best.0 && other.1 < best.1) {
+                            best = other;
+                        }
+                    }
+                }
+                let x = checked_state(best.2, t)?;
+                let m = self.mode(x.view(), tr.u().row(t));
                 states.row_mut(origin.len()).assign(&x);
                 origin.push((k, t));
                 modes.push(m);
@@ -555,4 +583,15 @@ impl crate::PwaStateSpaceModel {
         let (_, x0) = self.estimate_state(&obs, trial.u(), trial.y(), 0, 0)?;
         self.simulate(x0.view(), trial.u())
     }
+}
+
+/// `x`, or the error that a state estimate at sample `target` is not finite.
+fn checked_state(x: Array1<f64>, target: usize) -> Result<Array1<f64>> {
+    if x.iter().any(|v| !v.is_finite()) {
+        return Err(CoreError::Degenerate {
+            what: format!("state estimate at sample {target}"),
+            reason: "non-finite".into(),
+        });
+    }
+    Ok(x)
 }

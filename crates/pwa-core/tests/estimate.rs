@@ -75,6 +75,41 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// One output, a window longer than n / q (w = 4, three residual degrees of freedom): the
+    /// classification uses, of the windows that hold t, one that lies in one mode, so on
+    /// noise-free data the state and mode are exact at every sample that some window in one
+    /// mode holds, not only where the window starting at t lies in one mode.
+    #[test]
+    fn classification_picks_a_window_in_one_mode(seed in 0u64..1000, x0 in -2.0f64..2.0,
+                                                 x1 in -2.0f64..2.0) {
+        let model = two_mode(array![[1.0, 0.4]]);
+        let (w, t_len) = (4, 40);
+        let u = common::random_inputs(seed, t_len, 1);
+        let sim = model.simulate(array![x0, x1].view(), u.view()).unwrap();
+        let data = Dataset::new(vec![Trial::new(u, sim.outputs.clone(), 1.0, None).unwrap()]).unwrap();
+        let est = model.estimate_states(&data, Some(w)).unwrap();
+        let scale = 1.0 + sim.states.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut beyond_first = 0;
+        for t in 0..t_len {
+            let clean = |s: usize| (s..s + w).all(|k| sim.modes[k] == sim.modes[s]);
+            if (t.saturating_sub(w - 1)..=t.min(t_len - w)).any(clean) {
+                beyond_first += usize::from(!clean(t.min(t_len - w)));
+                prop_assert_eq!(est.modes[t], sim.modes[t], "t {}", t);
+                for k in 0..2 {
+                    prop_assert!((est.states[(t, k)] - sim.states[(t, k)]).abs() <= 1e-9 * scale,
+                                 "t {}: {} vs {}", t, est.states[(t, k)], sim.states[(t, k)]);
+                }
+            }
+        }
+        // Not vacuous: samples whose own window straddles a switch were checked (the system
+        // switches every few samples).
+        prop_assume!(beyond_first > 0);
+    }
+}
+
 /// With one output the window must be at least ceil(n / q) = 2; the free run of a trial starts
 /// from its estimated initial state and reproduces the simulation.
 #[test]

@@ -425,7 +425,8 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
             && c > 1e8
         {
             w.push(format!(
-                "the regressors are nearly collinear (condition number {c:.1e} after                  standardizing): the input is not exciting enough for na = {}, nb = {}",
+                "the regressors are nearly collinear (condition number {c:.1e} after \
+                standardizing): the input is not exciting enough for na = {}, nb = {}",
                 config.regressor.na, config.regressor.nb
             ));
         }

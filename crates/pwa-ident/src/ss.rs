@@ -819,7 +819,9 @@ pub fn identify_ss(
         let segments = cands.len() + skipped;
         if skipped * 10 > segments {
             w.push(format!(
-                "{skipped} of {segments} segments could not be identified at order {n} (the input                  is not exciting enough for this order on segments of {} samples, or the order is                  too high); first: {}",
+                "{skipped} of {segments} segments could not be identified at order {n} (the input \
+                is not exciting enough for this order on segments of {} samples, or the order is \
+                too high); first: {}",
                 config.segment,
                 first_skip.clone().unwrap_or_default()
             ));
@@ -875,11 +877,13 @@ pub(crate) fn few_observations(w: &mut Vec<String>, counts: &[usize], min: usize
     for (i, &c) in counts.iter().enumerate() {
         if c == 0 {
             w.push(format!(
-                "mode {i} ends with no observation: its submodel is the selected candidate, not                  fitted to data; fewer modes may describe the data"
+                "mode {i} ends with no observation: its submodel is the selected candidate, not \
+                fitted to data; fewer modes may describe the data"
             ));
         } else if c < min {
             w.push(format!(
-                "mode {i} ends with only {c} observations (fewer than {min}): its submodel and its                  region are poorly determined"
+                "mode {i} ends with only {c} observations (fewer than {min}): its submodel and its \
+                region are poorly determined"
             ));
         }
     }
@@ -889,7 +893,9 @@ pub(crate) fn few_observations(w: &mut Vec<String>, counts: &[usize], min: usize
 pub(crate) fn disagreement(w: &mut Vec<String>, agree: usize, total: usize) {
     if total > 0 && (total - agree) * 20 > total {
         w.push(format!(
-            "the partition disagrees with the assignment on {:.1} % of the observations: the              modes may not be separable by hyperplanes of this domain (try another partition              domain or number of modes)",
+            "the partition disagrees with the assignment on {:.1} % of the observations: the \
+            modes may not be separable by hyperplanes of this domain (try another partition \
+            domain or number of modes)",
             100.0 * (total - agree) as f64 / total as f64
         ));
     }
