@@ -150,7 +150,12 @@ impl WindowObserver {
                 "output weights must be finite and > 0",
             ));
         }
-        let rows = q * (window + 1);
+        let Some(rows) = window.checked_add(1).and_then(|w1| w1.checked_mul(q)) else {
+            return Err(CoreError::invalid(
+                "window",
+                format!("w = {window} is too large: q (w + 1) rows overflow"),
+            ));
+        };
         let mut obs = Array2::<f64>::zeros((rows, n));
         let mut cak = c.to_owned();
         for j in 0..=window {
@@ -330,6 +335,7 @@ pub fn output_weights(data: &crate::Dataset) -> Vec<f64> {
 impl crate::PwaStateSpaceModel {
     /// One [`WindowObserver`] per submodel over `window` samples with the given output weights.
     pub fn observers(&self, window: usize, weights: &[f64]) -> Result<Vec<WindowObserver>> {
+        self.validate()?;
         self.submodels
             .iter()
             .map(|s| WindowObserver::new(s, window, weights))
@@ -353,8 +359,29 @@ impl crate::PwaStateSpaceModel {
         start: usize,
         target: usize,
     ) -> Result<(usize, Array1<f64>)> {
+        self.validate()?;
+        if observers.len() != self.n_modes() {
+            return Err(CoreError::shape(
+                "observers",
+                format!("{} (one per submodel)", self.n_modes()),
+                format!("{}", observers.len()),
+            ));
+        }
+        self.estimate_checked(observers, u, y, start, target)
+    }
+
+    /// [`Self::estimate_state`] on a model and observers already checked.
+    fn estimate_checked(
+        &self,
+        observers: &[WindowObserver],
+        u: ArrayView2<f64>,
+        y: ArrayView2<f64>,
+        start: usize,
+        target: usize,
+    ) -> Result<(usize, Array1<f64>)> {
         let w = observers.first().map_or(1, WindowObserver::window);
-        if start + w > y.nrows() || target < start || target >= start + w {
+        let end = start.saturating_add(w);
+        if end > y.nrows() || end > u.nrows() || target < start || target >= end {
             return Err(CoreError::shape(
                 "trial",
                 format!("samples {start}..{} for the window of w = {w}", start + w),
@@ -412,6 +439,7 @@ impl crate::PwaStateSpaceModel {
     }
 
     fn window_for(&self, window: Option<usize>) -> Result<usize> {
+        self.validate()?;
         let min = min_window(self.n_states(), self.n_outputs());
         let w = window.or(self.estimate_window).unwrap_or(min);
         if w < min {
@@ -444,7 +472,7 @@ impl crate::PwaStateSpaceModel {
             ));
         }
         for (k, tr) in data.trials().iter().enumerate() {
-            if tr.len() < w + 1 {
+            if tr.len() <= w {
                 let whence = tr.source().map_or(String::new(), |s| format!(" ({s})"));
                 return Err(CoreError::shape(
                     format!("trials[{k}]{whence}"),
@@ -479,7 +507,7 @@ impl crate::PwaStateSpaceModel {
         for (k, tr) in data.trials().iter().enumerate() {
             let t_len = tr.len();
             for t in 0..t_len {
-                let (m, x) = self.estimate_state(&obs, tr.u(), tr.y(), t.min(t_len - w), t)?;
+                let (m, x) = self.estimate_checked(&obs, tr.u(), tr.y(), t.min(t_len - w), t)?;
                 states.row_mut(origin.len()).assign(&x);
                 origin.push((k, t));
                 modes.push(m);
@@ -515,7 +543,7 @@ impl crate::PwaStateSpaceModel {
         for (k, tr) in data.trials().iter().enumerate() {
             let (u, y) = (tr.u(), tr.y());
             for t in (w - 1)..(tr.len() - 1) {
-                let (i, x) = self.estimate_state(&obs, u, y, t + 1 - w, t)?;
+                let (i, x) = self.estimate_checked(&obs, u, y, t + 1 - w, t)?;
                 let x1 = self.submodels[i].step(x.view(), u.row(t));
                 let j = self.mode(x1.view(), u.row(t + 1));
                 let yhat = self.submodels[j].output(x1.view(), u.row(t + 1));
@@ -552,7 +580,7 @@ impl crate::PwaStateSpaceModel {
         let data = crate::Dataset::new(vec![trial.clone()])?;
         self.check_dataset(&data, w)?;
         let obs = self.observers(w, &output_weights(&data))?;
-        let (_, x0) = self.estimate_state(&obs, trial.u(), trial.y(), 0, 0)?;
+        let (_, x0) = self.estimate_checked(&obs, trial.u(), trial.y(), 0, 0)?;
         self.simulate(x0.view(), trial.u())
     }
 }

@@ -179,19 +179,38 @@ impl PwarxModel {
         submodels: Vec<ArxSubmodel>,
         partition: Partition,
     ) -> Result<Self> {
+        let model = PwarxModel {
+            spec,
+            n_inputs,
+            n_outputs,
+            submodels,
+            partition,
+            data: None,
+        };
+        model.validate()?;
+        Ok(model)
+    }
+
+    /// Checks the invariants [`PwarxModel::new`] establishes (the fields are public, so a caller
+    /// can break them after construction): p, q >= 1, at least one submodel, every `theta`
+    /// `(m+1) x q`, one partition region per submodel over R^m, and a recorded data description
+    /// that matches p and q. Every method of the model that returns a `Result` calls it first,
+    /// so a model broken through its fields gives this error instead of an index panic.
+    pub fn validate(&self) -> Result<()> {
+        let (n_inputs, n_outputs) = (self.n_inputs, self.n_outputs);
         if n_inputs == 0 {
             return Err(CoreError::invalid("n_inputs", "must be >= 1"));
         }
         if n_outputs == 0 {
             return Err(CoreError::invalid("n_outputs", "must be >= 1"));
         }
-        if submodels.is_empty() {
+        if self.submodels.is_empty() {
             return Err(CoreError::invalid(
                 "submodels",
                 "a model needs at least one submodel",
             ));
         }
-        let m = spec.dim(n_inputs, n_outputs);
+        let m = self.spec.dim(n_inputs, n_outputs);
         // (`dim` saturates: orders no data could have give an error here, not an overflow.)
         let Some(rows) = m.checked_add(1) else {
             return Err(CoreError::invalid(
@@ -199,11 +218,11 @@ impl PwarxModel {
                 format!(
                     "regressor length m = q*na + p*(nb+1) overflows for na = {}, nb = {}, p = \
                      {n_inputs}, q = {n_outputs}",
-                    spec.na, spec.nb
+                    self.spec.na, self.spec.nb
                 ),
             ));
         };
-        for (i, s) in submodels.iter().enumerate() {
+        for (i, s) in self.submodels.iter().enumerate() {
             if s.theta().dim() != (rows, n_outputs) {
                 return Err(CoreError::shape(
                     format!("submodels[{i}].theta"),
@@ -212,15 +231,16 @@ impl PwarxModel {
                 ));
             }
         }
-        check_partition(&partition, submodels.len(), m, "regressor length m")?;
-        Ok(PwarxModel {
-            spec,
-            n_inputs,
-            n_outputs,
-            submodels,
-            partition,
-            data: None,
-        })
+        check_partition(
+            &self.partition,
+            self.submodels.len(),
+            m,
+            "regressor length m",
+        )?;
+        if let Some(d) = &self.data {
+            d.validate(n_inputs, n_outputs)?;
+        }
+        Ok(())
     }
 
     /// The model with the description of its data recorded (checked against p and q).
@@ -243,7 +263,8 @@ impl PwarxModel {
     /// The mode of regressor `r`: the partition's region.
     ///
     /// # Panics
-    /// If `r.len() != m` (a programmer error).
+    /// If `r.len() != m` (a programmer error), or on a model broken through its public fields
+    /// (check it with [`PwarxModel::validate`]; the methods returning `Result` do).
     pub fn mode(&self, r: ArrayView1<f64>) -> usize {
         self.partition.region(r)
     }
@@ -251,7 +272,7 @@ impl PwarxModel {
     /// Prediction of y(t) from its regressor, with the mode used.
     ///
     /// # Panics
-    /// If `r.len() != m` (a programmer error).
+    /// As [`PwarxModel::mode`].
     pub fn predict(&self, r: ArrayView1<f64>) -> (usize, Array1<f64>) {
         let i = self.mode(r);
         (i, self.submodels[i].predict(r))
@@ -275,6 +296,7 @@ impl PwarxModel {
     ///
     /// Errors if the regressor length is not the model's m.
     pub fn predict_regressors(&self, reg: &Regressors) -> Result<OneStepPrediction> {
+        self.validate()?;
         let m = self.regressor_dim();
         if reg.dim() != m {
             return Err(CoreError::shape(
@@ -309,6 +331,7 @@ impl PwarxModel {
     /// One-step-ahead prediction on every usable sample of a dataset (measured past outputs
     /// in the regressor). Errors on a p/q mismatch or a trial too short for the regressor.
     pub fn predict_one_step(&self, data: &Dataset) -> Result<OneStepPrediction> {
+        self.validate()?;
         self.check_data(data.n_inputs(), data.n_outputs(), "dataset")?;
         self.predict_regressors(&data.regressors(&self.spec)?)
     }
@@ -316,6 +339,7 @@ impl PwarxModel {
     /// The mode of every sample of `data` that has a regressor (the region of r(t)). Errors as
     /// [`PwarxModel::predict_one_step`].
     pub fn classify(&self, data: &Dataset) -> Result<Classification> {
+        self.validate()?;
         self.check_data(data.n_inputs(), data.n_outputs(), "dataset")?;
         let reg = data.regressors(&self.spec)?;
         Ok(Classification {
@@ -337,6 +361,7 @@ impl PwarxModel {
     /// Errors on wrong column counts, too few initial rows, `u` shorter than `first_time`,
     /// or non-finite entries.
     pub fn simulate(&self, u: ArrayView2<f64>, y_init: ArrayView2<f64>) -> Result<ArxSimulation> {
+        self.validate()?;
         let t0 = self.spec.first_time();
         let (p, q) = (self.n_inputs, self.n_outputs);
         if u.ncols() != p {
@@ -504,14 +529,35 @@ impl PwaStateSpaceModel {
         partition: Partition,
         partition_domain: PartitionDomain,
     ) -> Result<Self> {
-        let Some(first) = submodels.first() else {
+        let model = PwaStateSpaceModel {
+            submodels,
+            partition,
+            partition_domain,
+            data: None,
+            estimate_window: None,
+        };
+        model.validate()?;
+        Ok(model)
+    }
+
+    /// Checks the invariants [`PwaStateSpaceModel::new`] and the `with_*` methods establish
+    /// (the fields are public, so a caller can break them after construction): at least one
+    /// submodel, each valid ([`StateSpaceSubmodel::validate`]) with equal (n, p, q), a
+    /// partition with one region per submodel over R^(n+p) (`StateInput`) or R^n, a recorded
+    /// window that observes the state, and a recorded data description that matches p and q.
+    /// Every method of the model that returns a `Result` calls it first, so a model broken
+    /// through its fields gives this error instead of an index panic.
+    pub fn validate(&self) -> Result<()> {
+        let Some(first) = self.submodels.first() else {
             return Err(CoreError::invalid(
                 "submodels",
                 "a model needs at least one submodel",
             ));
         };
         let dims = (first.n_states(), first.n_inputs(), first.n_outputs());
-        for (i, s) in submodels.iter().enumerate() {
+        for (i, s) in self.submodels.iter().enumerate() {
+            s.validate()
+                .map_err(|e| CoreError::invalid(format!("submodels[{i}]"), e.to_string()))?;
             let d = (s.n_states(), s.n_inputs(), s.n_outputs());
             if d != dims {
                 return Err(CoreError::shape(
@@ -521,36 +567,37 @@ impl PwaStateSpaceModel {
                 ));
             }
         }
-        let (n, p, _) = dims;
-        let (dim, what) = match partition_domain {
-            PartitionDomain::StateInput => (n + p, "n + p, partition_domain = state_input"),
+        let (n, p, q) = dims;
+        let (dim, what) = match self.partition_domain {
+            PartitionDomain::StateInput => (
+                n.checked_add(p).ok_or_else(|| {
+                    CoreError::invalid("submodels", "n + p overflows".to_string())
+                })?,
+                "n + p, partition_domain = state_input",
+            ),
             PartitionDomain::StateOnly => (n, "n, partition_domain = state_only"),
         };
-        check_partition(&partition, submodels.len(), dim, what)?;
-        Ok(PwaStateSpaceModel {
-            submodels,
-            partition,
-            partition_domain,
-            data: None,
-            estimate_window: None,
-        })
+        check_partition(&self.partition, self.submodels.len(), dim, what)?;
+        if let Some(w) = self.estimate_window {
+            let min = crate::estimate::min_window(n, q);
+            if w < min {
+                return Err(CoreError::invalid(
+                    "estimate_window",
+                    format!("w = {w} cannot observe {n} states from {q} outputs: need w >= {min}"),
+                ));
+            }
+        }
+        if let Some(d) = &self.data {
+            d.validate(p, q)?;
+        }
+        Ok(())
     }
 
     /// The model with the default state-estimate window recorded; errors if the window cannot
     /// observe the state (`w < ceil(n / q)`).
     pub fn with_estimate_window(mut self, window: usize) -> Result<Self> {
-        let min = crate::estimate::min_window(self.n_states(), self.n_outputs());
-        if window < min {
-            return Err(CoreError::invalid(
-                "estimate_window",
-                format!(
-                    "w = {window} cannot observe {} states from {} outputs: need w >= {min}",
-                    self.n_states(),
-                    self.n_outputs()
-                ),
-            ));
-        }
         self.estimate_window = Some(window);
+        self.validate()?;
         Ok(self)
     }
 
@@ -566,26 +613,35 @@ impl PwaStateSpaceModel {
         self.submodels.len()
     }
 
-    /// State dimension n.
+    /// State dimension n (that of the first submodel; 0 for a model emptied through its
+    /// fields).
     pub fn n_states(&self) -> usize {
-        self.submodels[0].n_states()
+        self.submodels
+            .first()
+            .map_or(0, StateSpaceSubmodel::n_states)
     }
 
-    /// Number of inputs p.
+    /// Number of inputs p (of the first submodel; 0 for a model emptied through its fields).
     pub fn n_inputs(&self) -> usize {
-        self.submodels[0].n_inputs()
+        self.submodels
+            .first()
+            .map_or(0, StateSpaceSubmodel::n_inputs)
     }
 
-    /// Number of outputs q.
+    /// Number of outputs q (of the first submodel; 0 for a model emptied through its fields).
     pub fn n_outputs(&self) -> usize {
-        self.submodels[0].n_outputs()
+        self.submodels
+            .first()
+            .map_or(0, StateSpaceSubmodel::n_outputs)
     }
 
     /// The mode at state `x` and input `u` (eq. 2). Allocation-free; equal to
     /// `partition.region([x; u])` (or `region(x)`) bit for bit, including ties.
     ///
     /// # Panics
-    /// On wrong lengths of `x` or `u` (programmer errors).
+    /// On wrong lengths of `x` or `u` (programmer errors), or on a model broken through its
+    /// public fields (check it with [`PwaStateSpaceModel::validate`]; the methods returning
+    /// `Result` do).
     pub fn mode(&self, x: ArrayView1<f64>, u: ArrayView1<f64>) -> usize {
         let (n, p) = (self.n_states(), self.n_inputs());
         assert_eq!(
@@ -624,7 +680,7 @@ impl PwaStateSpaceModel {
     /// One step: `(mode, x(t+1), y(t))`.
     ///
     /// # Panics
-    /// On wrong lengths of `x` or `u` (programmer errors).
+    /// As [`PwaStateSpaceModel::mode`].
     pub fn step(
         &self,
         x: ArrayView1<f64>,
@@ -638,6 +694,7 @@ impl PwaStateSpaceModel {
     /// Free-run simulation from `x0` under inputs `u` (T x p), switching by the partition.
     /// Errors on wrong lengths or non-finite entries.
     pub fn simulate(&self, x0: ArrayView1<f64>, u: ArrayView2<f64>) -> Result<SsSimulation> {
+        self.validate()?;
         let (n, p, q) = (self.n_states(), self.n_inputs(), self.n_outputs());
         if x0.len() != n {
             return Err(CoreError::shape(

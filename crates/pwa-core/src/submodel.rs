@@ -230,6 +230,15 @@ impl StateSpaceSubmodel {
         g: Array1<f64>,
         h: Array1<f64>,
     ) -> Result<Self> {
+        let s = StateSpaceSubmodel { a, b, c, d, g, h };
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// Checks the invariants [`StateSpaceSubmodel::new`] establishes (the fields are public):
+    /// n >= 1, the shapes of the matrices and offsets agree, every entry is finite.
+    pub fn validate(&self) -> Result<()> {
+        let StateSpaceSubmodel { a, b, c, d, g, h } = self;
         let n = a.nrows();
         if n == 0 {
             return Err(CoreError::invalid(
@@ -237,12 +246,12 @@ impl StateSpaceSubmodel {
                 "the state dimension n must be >= 1",
             ));
         }
-        check_dim2("a", &a, n, n, "square")?;
+        check_dim2("a", a, n, n, "square")?;
         let p = b.ncols();
-        check_dim2("b", &b, n, p, "n x p, n from a")?;
+        check_dim2("b", b, n, p, "n x p, n from a")?;
         let q = c.nrows();
-        check_dim2("c", &c, q, n, "q x n, n from a")?;
-        check_dim2("d", &d, q, p, "q x p, q from c, p from b")?;
+        check_dim2("c", c, q, n, "q x n, n from a")?;
+        check_dim2("d", d, q, p, "q x p, q from c, p from b")?;
         if g.len() != n {
             return Err(CoreError::shape(
                 "g",
@@ -257,12 +266,12 @@ impl StateSpaceSubmodel {
                 format!("{}", h.len()),
             ));
         }
-        for (name, m) in [("a", &a), ("b", &b), ("c", &c), ("d", &d)] {
+        for (name, m) in [("a", a), ("b", b), ("c", c), ("d", d)] {
             check_finite(name, m)?;
         }
-        check_finite("g", &g)?;
-        check_finite("h", &h)?;
-        Ok(StateSpaceSubmodel { a, b, c, d, g, h })
+        check_finite("g", g)?;
+        check_finite("h", h)?;
+        Ok(())
     }
 
     /// State dimension n.
