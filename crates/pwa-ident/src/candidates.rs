@@ -87,13 +87,14 @@ impl Default for CandidateConfig {
 impl CandidateConfig {
     /// The neighbour count `c` used for regressors of dimension `m`.
     pub fn neighbours_for(&self, m: usize) -> usize {
-        self.neighbours.unwrap_or(2 * (m + 1))
+        self.neighbours
+            .unwrap_or(m.saturating_add(1).saturating_mul(2))
     }
 
     /// Checks the settings against data of `t` observations with regressors of dimension `m`.
     pub fn validate(&self, t: usize, m: usize) -> Result<(), IdentError> {
         let c = self.neighbours_for(m);
-        if c < m + 1 {
+        if c <= m {
             return Err(IdentError::InvalidSetting {
                 name: "neighbours",
                 reason: format!(
@@ -103,12 +104,12 @@ impl CandidateConfig {
                 ),
             });
         }
-        if c + 1 > t {
+        if c >= t {
             return Err(IdentError::InvalidSetting {
                 name: "neighbours",
                 reason: format!(
                     "c = {c} needs at least c + 1 = {} observations, the data has {t}",
-                    c + 1
+                    c.saturating_add(1)
                 ),
             });
         }

@@ -17,14 +17,22 @@ use pwa_core::StateSpaceSubmodel;
 use crate::error::IdentError;
 use crate::subspace::eigenvalues;
 
-fn label_counts(est: &[Option<usize>], truth: &[usize]) -> Vec<Vec<usize>> {
+/// The distinct true labels, sorted: column j of [`label_counts`] counts label `labels[j]`
+/// (ranks, so that a label of any size allocates nothing up to it).
+fn true_labels(truth: &[usize]) -> Vec<usize> {
+    let mut labels = truth.to_vec();
+    labels.sort_unstable();
+    labels.dedup();
+    labels
+}
+
+fn label_counts(est: &[Option<usize>], truth: &[usize], labels: &[usize]) -> Vec<Vec<usize>> {
     assert_eq!(est.len(), truth.len(), "labels of unequal length");
     let se = est.iter().flatten().max().map_or(0, |m| m + 1);
-    let st = truth.iter().max().map_or(0, |m| m + 1);
-    let mut counts = vec![vec![0usize; st]; se];
+    let mut counts = vec![vec![0usize; labels.len()]; se];
     for (e, &t) in est.iter().zip(truth) {
-        if let Some(e) = e {
-            counts[*e][t] += 1;
+        if let (Some(e), Ok(j)) = (e, labels.binary_search(&t)) {
+            counts[*e][j] += 1;
         }
     }
     counts
@@ -34,10 +42,12 @@ fn label_counts(est: &[Option<usize>], truth: &[usize]) -> Vec<Vec<usize>> {
 /// (exhaustive for up to 7 estimated labels, greedy beyond): entry i is the true label of
 /// estimated label i, or `None` if it matches none (more estimated than true labels).
 pub fn matching(est: &[Option<usize>], truth: &[usize]) -> Vec<Option<usize>> {
-    let counts = label_counts(est, truth);
-    let st = counts.first().map_or(0, Vec::len);
+    let labels = true_labels(truth);
+    let counts = label_counts(est, truth, &labels);
+    let st = labels.len();
     let mut map = vec![None; counts.len()];
-    if counts.len() <= 7 {
+    // (Exhaustive search visits up to (st + 1)^se assignments.)
+    if counts.len() <= 7 && st <= 8 {
         let mut cur = vec![None; counts.len()];
         let mut best = (0usize, map.clone());
         search(&counts, 0, &mut vec![false; st], &mut cur, 0, &mut best);
@@ -56,7 +66,7 @@ pub fn matching(est: &[Option<usize>], truth: &[usize]) -> Vec<Option<usize>> {
             }
         }
     }
-    map
+    map.into_iter().map(|j| j.map(|j| labels[j])).collect()
 }
 
 fn search(
@@ -150,4 +160,22 @@ pub fn relative_error(est: ArrayView2<f64>, truth: ArrayView2<f64>) -> f64 {
     let num = (&est - &truth).iter().map(|v| v * v).sum::<f64>().sqrt();
     let den = truth.iter().map(|v| v * v).sum::<f64>().sqrt();
     if den > 0.0 { num / den } else { num }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Labels of any size are matched by rank (no allocation up to the largest), and the
+    /// matching names the labels themselves.
+    #[test]
+    fn huge_true_labels_are_matched_by_rank() {
+        let est = [Some(0), Some(0), Some(1), Some(1), Some(1)];
+        let truth = [usize::MAX, usize::MAX, 1_000_000_000, 1_000_000_000, 7];
+        assert_eq!(
+            matching(&est, &truth),
+            vec![Some(usize::MAX), Some(1_000_000_000)]
+        );
+        assert_eq!(misclassification(&est, &truth), 1.0 - 4.0 / 5.0);
+    }
 }

@@ -117,6 +117,11 @@ pub struct SsConfig {
     pub solver: SolverChoice,
     /// Relative gap requested from the selection (default `1e-6`).
     pub gap_tolerance: f64,
+    /// Seconds the selection's branch-and-bound may spend (default and meaning as
+    /// [`SelectConfig::integer_time_limit`]).
+    pub integer_time_limit: f64,
+    /// Node limit of the selection's branch-and-bound (as [`SelectConfig::max_nodes`]).
+    pub max_nodes: usize,
     /// Largest `N * T` for which the loss matrix is stored densely (default 64 000 000, i.e.
     /// 512 MB: the hopper's 7000 x 8000 fits); above it the selection runs matrix-free (rows
     /// recomputed on every pass, about 10x slower on the hopper-size benchmark).
@@ -136,6 +141,8 @@ impl Default for SsConfig {
             window: None,
             modes: 2,
             outlier_cost: None,
+            integer_time_limit: SelectConfig::default().integer_time_limit,
+            max_nodes: SelectConfig::default().max_nodes,
             partition_domain: PartitionDomain::StateInput,
             normalize_outputs: true,
             refit: true,
@@ -195,14 +202,26 @@ impl SsConfig {
             return bad("stride", "must be at least 1".into());
         }
         let min_w = n.div_ceil(q);
-        let window = self
-            .window
-            .unwrap_or(if q >= n { min_w } else { 3 * min_w });
+        let window = self.window.unwrap_or(if q >= n {
+            min_w
+        } else {
+            min_w.saturating_mul(3)
+        });
         if window < min_w {
             return bad(
                 "window",
                 format!(
                     "w = {window} cannot observe {n} states from {q} outputs: need w >= {min_w}"
+                ),
+            );
+        }
+        if window > self.segment {
+            return bad(
+                "window",
+                format!(
+                    "w = {window} is longer than the segment K = {}: the window of the loss must \
+                     fit in a segment (the samples one candidate is fitted on)",
+                    self.segment
                 ),
             );
         }
@@ -266,6 +285,8 @@ impl SsConfig {
             outlier_cost: self.outlier_cost,
             gap_tolerance: self.gap_tolerance,
             solver: self.solver,
+            integer_time_limit: self.integer_time_limit,
+            max_nodes: self.max_nodes,
             ..SelectConfig::default()
         }
     }
@@ -472,10 +493,25 @@ pub fn ss_candidates(
         check_finite("trial inputs u", tr.u())?;
         check_finite("trial outputs y", tr.y())?;
         let mut start = 0;
-        while start + k_len <= tr.len() {
+        while start <= tr.len() - k_len {
             jobs.push((k, start));
-            start += config.stride;
+            start = start.saturating_add(config.stride);
+            if start == usize::MAX {
+                break;
+            }
         }
+    }
+    if config.modes > jobs.len() {
+        return Err(IdentError::InvalidSetting {
+            name: "modes",
+            reason: format!(
+                "s = {} is larger than the number of candidates N = {} (segments of K = {k_len} \
+                 samples, stride {})",
+                config.modes,
+                jobs.len(),
+                config.stride
+            ),
+        });
     }
     let results: Vec<Result<SubspaceFit, IdentError>> = jobs
         .par_iter()
@@ -588,6 +624,18 @@ pub fn identify_ss(
         return Err(IdentError::Unidentifiable {
             reason: format!(
                 "no segment could be identified ({skipped} skipped); first: {}",
+                first_skip.unwrap_or_default()
+            ),
+        });
+    }
+    if config.modes > cands.len() {
+        return Err(IdentError::InvalidSetting {
+            name: "modes",
+            reason: format!(
+                "s = {} is larger than the number of candidates N = {} ({skipped} segments could \
+                 not be identified; first: {})",
+                config.modes,
+                cands.len(),
                 first_skip.unwrap_or_default()
             ),
         });

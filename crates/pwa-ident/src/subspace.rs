@@ -99,13 +99,13 @@ impl SubspaceConfig {
         let i = self
             .block_rows
             .unwrap_or_else(|| default_block_rows(order, n_outputs));
-        if n_outputs * (i.saturating_sub(1)) < order {
+        if n_outputs.saturating_mul(i.saturating_sub(1)) < order {
             return Err(IdentError::InvalidSetting {
                 name: "block_rows",
                 reason: format!(
                     "block_rows = {i} gives a shifted observability matrix of {} rows, fewer than \
                      the order {order}: need q (i - 1) >= n, i.e. i >= {}",
-                    n_outputs * i.saturating_sub(1),
+                    n_outputs.saturating_mul(i.saturating_sub(1)),
                     default_block_rows(order, n_outputs)
                 ),
             });
@@ -116,14 +116,19 @@ impl SubspaceConfig {
 
 /// The default block rows for order n and q outputs: `ceil(n / q) + 1`.
 pub fn default_block_rows(order: usize, n_outputs: usize) -> usize {
-    order.div_ceil(n_outputs.max(1)) + 1
+    order.div_ceil(n_outputs.max(1)).saturating_add(1)
 }
 
 /// The fewest samples a segment needs for p inputs, q outputs and block rows i:
 /// `(2p + q + 2) i` (the Hankel matrices need at least as many columns as rows of
 /// `[U_f; 1; U_p; Y_p]`).
 pub fn min_segment_len(n_inputs: usize, n_outputs: usize, block_rows: usize) -> usize {
-    (2 * n_inputs + n_outputs + 2) * block_rows
+    // (Saturating: absurd orders give a length no segment has, not a wrap-around.)
+    n_inputs
+        .saturating_mul(2)
+        .saturating_add(n_outputs)
+        .saturating_add(2)
+        .saturating_mul(block_rows)
 }
 
 /// An affine state-space model estimated from one segment, with its diagnostics.
