@@ -6,10 +6,8 @@
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
-use anyhow::Context;
-
-use crate::identify::check_outputs;
-use crate::predict::{DataArgs, Loaded, load};
+use crate::output;
+use crate::predict::{DataArgs, Loaded, check_output, load};
 
 /// Arguments of `pwa classify`.
 #[derive(clap::Args, Debug)]
@@ -23,13 +21,14 @@ pub struct ClassifyArgs {
 }
 
 /// Runs `pwa classify`.
-pub fn run(args: ClassifyArgs) -> anyhow::Result<()> {
-    check_outputs(&args.data.data, &[("-o", Some(args.output.as_path()))])?;
+pub fn run(args: ClassifyArgs) -> anyhow::Result<usize> {
+    check_output(&args.data, &args.output)?;
     let Loaded { model, data, .. } = load(&args.data)?;
     let c = model.classify(&data)?;
     let mut csv = String::from("trial,t,mode\n");
     for (&(k, t), m) in c.origin.iter().zip(&c.modes) {
         writeln!(csv, "{k},{t},{m}")?;
     }
-    std::fs::write(&args.output, csv).with_context(|| format!("writing {}", args.output.display()))
+    output::write_all(&[("-o", &args.output, csv.as_bytes())])?;
+    Ok(0)
 }

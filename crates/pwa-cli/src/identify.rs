@@ -9,9 +9,12 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
-use pwa_core::{CsvSpec, DataColumns, PartitionDomain, PwaModel, RegressorSpec, load_csv};
+use anyhow::bail;
+use pwa_core::{CsvSpec, DataColumns, Dataset, PartitionDomain, PwaModel, RegressorSpec, load_csv};
 use pwa_ident::IdentError;
+use pwa_select::{SelectConfig, SelectError};
+
+use crate::output;
 use pwa_ident::arx::{ArxConfig, identify};
 use pwa_ident::candidates::Sampling;
 use pwa_ident::loss::LossKind;
@@ -89,13 +92,16 @@ pub struct IdentifyArgs {
     pub seed: Option<u64>,
     /// Outlier cost rho, in loss units (with --form ss: of the per-output normalized loss):
     /// observations no submodel explains below it are outliers [default: none].
-    #[arg(long, value_name = "RHO")]
+    #[arg(long, value_name = "RHO", allow_negative_numbers = true)]
     pub outlier_cost: Option<f64>,
+    /// The selection's branch-and-bound limits (as `pwa select`).
+    #[command(flatten)]
+    pub limits: IntegerLimits,
     /// [io] Loss of the selection and of the refit [default: squared]. (The ss loss is the
     /// squared, per-output normalized, window residual.)
     #[arg(long, value_enum, value_name = "LOSS")]
     pub loss: Option<Loss>,
-    /// [io] Huber threshold in output units (with --loss huber) [default: 1].
+    /// [io] Huber threshold in output units (only with --loss huber) [default: 1].
     #[arg(long, value_name = "DELTA")]
     pub huber_delta: Option<f64>,
     /// Column holding the trial id; a change of value starts a new trial [default: one trial].
@@ -125,27 +131,43 @@ pub struct IdentifyArgs {
     pub assignment: Option<PathBuf>,
 }
 
-/// Whether two paths name the same file (existing files compared after resolving links).
-pub fn same_file(a: &Path, b: &Path) -> bool {
-    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
-        (Ok(x), Ok(y)) => x == y,
-        _ => a == b,
+/// The limits of the selection's branch-and-bound, shared by `pwa identify` and `pwa select`.
+#[derive(clap::Args, Debug)]
+pub struct IntegerLimits {
+    /// Seconds the selection's branch-and-bound may spend proving the integer optimum when the
+    /// LP relaxation is fractional (0 = off: the LP's rounded solution, status LpOptimal); at
+    /// the limit the best integer solution is kept with its proved bound (status IntegerLimit)
+    /// [default: 5].
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
+    pub integer_time_limit: Option<f64>,
+    /// Node limit of the selection's branch-and-bound (>= 1; a deterministic limit)
+    /// [default: 100000].
+    #[arg(long, value_name = "N")]
+    pub max_nodes: Option<usize>,
+}
+
+impl IntegerLimits {
+    /// The limits given, over `config`.
+    pub fn apply(&self, config: &mut SelectConfig) {
+        if let Some(t) = self.integer_time_limit {
+            config.integer_time_limit = t;
+        }
+        if let Some(n) = self.max_nodes {
+            config.max_nodes = n;
+        }
     }
 }
 
-/// Refuses outputs that would overwrite the data file (`what` names the option).
-pub fn check_outputs(data: &Path, outputs: &[(&str, Option<&Path>)]) -> anyhow::Result<()> {
-    for (what, path) in outputs {
-        if let Some(p) = path
-            && same_file(data, p)
-        {
-            bail!(
-                "{what} {} is the data file given with --data: refusing to overwrite the input",
-                p.display()
-            );
-        }
-    }
-    Ok(())
+/// The command-line option of a setting of the selection, if it has one.
+pub fn select_flag(parameter: &str) -> Option<&'static str> {
+    Some(match parameter {
+        "modes" => "--modes",
+        "outlier_cost" => "--outlier-cost",
+        "gap_tolerance" => "--gap",
+        "integer_time_limit" => "--integer-time-limit",
+        "max_nodes" => "--max-nodes",
+        _ => return None,
+    })
 }
 
 /// The description of the data recorded in the model.
@@ -159,14 +181,13 @@ fn data_columns(args: &IdentifyArgs, dt: f64) -> DataColumns {
     }
 }
 
-/// Writes the assignment CSV (see `--assignment`).
-fn write_assignment(
-    path: &Path,
+/// The assignment CSV (see `--assignment`).
+fn assignment_csv(
     origin: &[(usize, usize)],
     assignment: &[Option<usize>],
     loss: &[f64],
     final_mode: &[Option<usize>],
-) -> anyhow::Result<()> {
+) -> anyhow::Result<String> {
     let mut csv = String::from("trial,t,mode,loss,outlier,final_mode\n");
     for (k, &(tr, t)) in origin.iter().enumerate() {
         let opt = |v: Option<usize>| v.map_or(String::new(), |v| v.to_string());
@@ -179,14 +200,7 @@ fn write_assignment(
             opt(final_mode[k])
         )?;
     }
-    std::fs::write(path, csv).with_context(|| format!("writing {}", path.display()))
-}
-
-/// Prints the library's warnings, one line each.
-fn warn(warnings: &[String]) {
-    for w in warnings {
-        eprintln!("pwa: warning: {w}");
-    }
+    Ok(csv)
 }
 
 /// The options of `pwa identify` that only `--form ss` uses (marked [ss] in --help).
@@ -272,28 +286,89 @@ fn flag_of(setting: &str) -> Option<&'static str> {
         "segment" => "--segment",
         "stride" => "--stride",
         "window" => "--window",
-        "modes" => "--modes",
-        "outlier_cost" => "--outlier-cost",
         "n_outputs" => "--outputs",
-        _ => return None,
+        "neighbours" => "--neighbours",
+        "sampling.count" => "--candidates",
+        "loss.delta" => "--huber-delta",
+        other => return select_flag(other),
     })
 }
 
-/// Prefixes an identification error with the option it is about, when there is one.
-fn name_option(err: IdentError) -> anyhow::Error {
-    let flag = match &err {
-        IdentError::InvalidSetting { name, .. } => flag_of(name),
-        IdentError::TrialTooShort { setting, .. } => flag_of(setting),
-        _ => None,
-    };
-    match flag {
-        Some(flag) => anyhow::Error::new(err).context(flag),
-        None => err.into(),
+/// Names the option an identification error is about, when there is one: `invalid --modes:
+/// ...`. `args` tells which options were given: an error about a default the user did not
+/// set says so instead of naming the setting as if it had been passed.
+fn name_option(err: IdentError, args: &IdentifyArgs) -> anyhow::Error {
+    match &err {
+        IdentError::InvalidSetting { name, reason }
+        | IdentError::Select(SelectError::InvalidConfig {
+            parameter: name,
+            reason,
+        }) => match flag_of(name) {
+            Some("--neighbours") if args.neighbours.is_none() => anyhow::anyhow!(
+                "the default number of nearest neighbours 2 (m + 1) (m = the regressor length) \
+                 does not fit these data: {reason}; give --neighbours, fewer regressor terms \
+                 (--na, --nb) or more data"
+            ),
+            Some(flag) => anyhow::anyhow!("invalid {flag}: {reason}"),
+            None => err.into(),
+        },
+        IdentError::TrialTooShort { setting, .. } => match flag_of(setting) {
+            Some(flag) => anyhow::Error::new(err).context(flag),
+            None => err.into(),
+        },
+        _ => err.into(),
     }
 }
 
-/// Runs `pwa identify`.
-pub fn run(args: IdentifyArgs) -> anyhow::Result<()> {
+/// The largest magnitude of a data value: beyond it, squares and sums of squares of the
+/// identification's residuals and regressors can overflow to infinity.
+const MAX_DATA_MAGNITUDE: f64 = 1e100;
+
+/// Refuses data values too large to identify with (see [`MAX_DATA_MAGNITUDE`]) and
+/// ground-truth modes that cannot be 0-based mode indices of these data (at least the number
+/// of samples), naming the file, row and column.
+fn check_data(data: &Dataset, args: &IdentifyArgs, path: &Path) -> anyhow::Result<()> {
+    let total = data.n_samples();
+    for (k, tr) in data.trials().iter().enumerate() {
+        // The file row of sample t, when the trial's rows are contiguous.
+        let row = |t: usize| match tr.source() {
+            Some(s) if s.last_row + 1 - s.first_row == tr.len() => {
+                format!("row {} (trial {k}, sample {t})", s.first_row + t)
+            }
+            Some(s) => format!("trial {k} ({s}), sample {t}"),
+            None => format!("trial {k}, sample {t}"),
+        };
+        for (values, names) in [(tr.u(), &args.inputs), (tr.y(), &args.outputs)] {
+            for ((t, j), v) in values.indexed_iter() {
+                if v.abs() > MAX_DATA_MAGNITUDE {
+                    bail!(
+                        "{}: {}, column {:?}: {v:e} is too large to identify with (|value| > \
+                         {MAX_DATA_MAGNITUDE:e}: squared residuals would overflow); rescale the \
+                         column",
+                        path.display(),
+                        row(t),
+                        names[j]
+                    );
+                }
+            }
+        }
+        if let (Some(modes), Some(col)) = (tr.modes(), &args.mode_column)
+            && let Some((t, m)) = modes.iter().enumerate().find(|&(_, &m)| m >= total)
+        {
+            bail!(
+                "{}: {}, column {col:?} (--mode-column): ground-truth mode {m} is not a 0-based \
+                 mode index of these data (at most {} for {total} samples)",
+                path.display(),
+                row(t),
+                total - 1
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Runs `pwa identify`; returns the number of warnings printed.
+pub fn run(args: IdentifyArgs) -> anyhow::Result<usize> {
     let wrong = misplaced(&args);
     if !wrong.is_empty() {
         let (form, other) = match args.form {
@@ -306,14 +381,10 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<()> {
             if wrong.len() == 1 { "ies" } else { "y" }
         );
     }
-    check_outputs(
-        &args.data,
-        &[
-            ("-o", Some(args.output.as_path())),
-            ("--report", args.report.as_deref()),
-            ("--assignment", args.assignment.as_deref()),
-        ],
-    )?;
+    if args.huber_delta.is_some() && args.loss != Some(Loss::Huber) {
+        bail!("--huber-delta is the threshold of --loss huber: give --loss huber, or drop it");
+    }
+    output::check(&outputs(&args), &[("--data", args.data.as_path())])?;
     let spec = csv_spec(
         &args.inputs,
         &args.outputs,
@@ -325,7 +396,6 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<()> {
     if args.form == Form::Ss {
         return run_ss(&args, &spec);
     }
-    let data = load_csv(&args.data, &spec)?;
     let regressors = RegressorSpec::new(
         args.na.unwrap_or(1),
         args.nb.unwrap_or(0),
@@ -340,6 +410,7 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<()> {
         };
     }
     config.select.outlier_cost = args.outlier_cost;
+    args.limits.apply(&mut config.select);
     config.loss = match args.loss.unwrap_or(Loss::Squared) {
         Loss::Squared => LossKind::Squared,
         Loss::Absolute => LossKind::Absolute,
@@ -347,22 +418,27 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<()> {
             delta: args.huber_delta.unwrap_or(1.0),
         },
     };
-    let (model, report) = identify(&data, &config)?;
+    config.validate().map_err(|e| name_option(e, &args))?;
+    let data = load_csv(&args.data, &spec)?;
+    check_data(&data, &args, &args.data)?;
+    let (model, report) = identify(&data, &config).map_err(|e| name_option(e, &args))?;
     let model = model.with_data(data_columns(&args, data.dt()))?;
-    model.save_json(&args.output)?;
-    if let Some(path) = &args.report {
-        write_report(path, &report)?;
-    }
-    if let Some(path) = &args.assignment {
-        write_assignment(
-            path,
+    let assignment = match &args.assignment {
+        Some(_) => Some(assignment_csv(
             &report.origin,
             &report.assignment,
             &report.assignment_loss,
             &report.modes,
-        )?;
-    }
-    warn(&report.warnings);
+        )?),
+        None => None,
+    };
+    write_outputs(
+        &args,
+        &model,
+        serde_json::to_string_pretty(&report)?,
+        assignment,
+    )?;
+    let warnings = crate::warn(&report.warnings);
     eprintln!(
         "pwa identify: {} modes, counts {:?}, {} outliers, {} candidates, integer cost {:.6e}, gap {:.2e}",
         model.n_modes(),
@@ -372,16 +448,44 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<()> {
         report.selection.integer_cost,
         report.selection.gap
     );
-    Ok(())
+    Ok(warnings)
+}
+
+/// The output files of `pwa identify`, with their options.
+fn outputs(args: &IdentifyArgs) -> Vec<output::Named<'_>> {
+    let mut out = vec![("-o", args.output.as_path())];
+    out.extend(args.report.as_deref().map(|p| ("--report", p)));
+    out.extend(args.assignment.as_deref().map(|p| ("--assignment", p)));
+    out
+}
+
+/// Writes the model, and the report and assignment when asked for, all or nothing.
+fn write_outputs(
+    args: &IdentifyArgs,
+    model: &PwaModel,
+    report: String,
+    assignment: Option<String>,
+) -> anyhow::Result<()> {
+    let model = model.to_json_string();
+    let mut files = vec![("-o", args.output.as_path(), model.as_bytes())];
+    if let Some(p) = &args.report {
+        files.push(("--report", p.as_path(), report.as_bytes()));
+    }
+    if let (Some(p), Some(a)) = (&args.assignment, &assignment) {
+        files.push(("--assignment", p.as_path(), a.as_bytes()));
+    }
+    output::write_all(&files)
 }
 
 /// `pwa identify --form ss`: settings checked (against p and q from the column lists) before
 /// the data are read, then [`identify_ss`].
-fn run_ss(args: &IdentifyArgs, spec: &CsvSpec) -> anyhow::Result<()> {
+fn run_ss(args: &IdentifyArgs, spec: &CsvSpec) -> anyhow::Result<usize> {
     let Some(order) = args.ss.order else {
         bail!("--order: the state dimension n is required with --form ss");
     };
     let defaults = SsConfig::default();
+    let mut select = SelectConfig::default();
+    args.limits.apply(&mut select);
     let config = SsConfig {
         order,
         segment: args.ss.segment.unwrap_or(defaults.segment),
@@ -389,6 +493,8 @@ fn run_ss(args: &IdentifyArgs, spec: &CsvSpec) -> anyhow::Result<()> {
         window: args.ss.window,
         modes: args.modes,
         outlier_cost: args.outlier_cost,
+        integer_time_limit: select.integer_time_limit,
+        max_nodes: select.max_nodes,
         partition_domain: match args.ss.partition_domain.unwrap_or(Domain::StateInput) {
             Domain::StateInput => PartitionDomain::StateInput,
             Domain::StateOnly => PartitionDomain::StateOnly,
@@ -397,26 +503,28 @@ fn run_ss(args: &IdentifyArgs, spec: &CsvSpec) -> anyhow::Result<()> {
     };
     config
         .validate(args.inputs.len(), args.outputs.len())
-        .map_err(name_option)?;
+        .map_err(|e| name_option(e, args))?;
     let data = load_csv(&args.data, spec)?;
-    let (model, report) = identify_ss(&data, &config).map_err(name_option)?;
+    check_data(&data, args, &args.data)?;
+    let (model, report) = identify_ss(&data, &config).map_err(|e| name_option(e, args))?;
     let n_modes = model.n_modes();
-    PwaModel::StateSpace(model)
-        .with_data(data_columns(args, data.dt()))?
-        .save_json(&args.output)?;
-    if let Some(path) = &args.report {
-        write_report(path, &report)?;
-    }
-    if let Some(path) = &args.assignment {
-        write_assignment(
-            path,
+    let model = PwaModel::StateSpace(model).with_data(data_columns(args, data.dt()))?;
+    let assignment = match &args.assignment {
+        Some(_) => Some(assignment_csv(
             &report.observations,
             &report.selection.assignment,
             &report.assignment_loss,
             &report.labels,
-        )?;
-    }
-    warn(&report.warnings);
+        )?),
+        None => None,
+    };
+    write_outputs(
+        args,
+        &model,
+        serde_json::to_string_pretty(&report)?,
+        assignment,
+    )?;
+    let warnings = crate::warn(&report.warnings);
     let mut counts = vec![0usize; n_modes];
     for &i in report.selection.assignment.iter().flatten() {
         counts[i] += 1;
@@ -434,10 +542,5 @@ fn run_ss(args: &IdentifyArgs, spec: &CsvSpec) -> anyhow::Result<()> {
         report.selection.integer_cost,
         report.selection.gap
     );
-    Ok(())
-}
-
-fn write_report(path: &PathBuf, report: &impl serde::Serialize) -> anyhow::Result<()> {
-    let json = serde_json::to_string_pretty(report)?;
-    std::fs::write(path, json).with_context(|| format!("writing {}", path.display()))
+    Ok(warnings)
 }

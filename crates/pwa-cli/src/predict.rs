@@ -18,7 +18,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use pwa_core::{CoreError, CsvSpec, Dataset, PwaModel, load_csv};
 
-use crate::identify::{check_outputs, csv_spec};
+use crate::identify::csv_spec;
+use crate::output;
 
 /// The data options shared by `pwa predict` and `pwa classify`.
 #[derive(clap::Args, Debug)]
@@ -134,13 +135,50 @@ pub fn load(args: &DataArgs) -> anyhow::Result<Loaded> {
     })
 }
 
-fn write(path: &Path, csv: String) -> anyhow::Result<()> {
-    std::fs::write(path, csv).with_context(|| format!("writing {}", path.display()))
+/// Checks the output file of `pwa predict` or `pwa classify` against the model and the data
+/// (before either is read).
+pub fn check_output(args: &DataArgs, out: &Path) -> anyhow::Result<()> {
+    output::check(
+        &[("-o", out)],
+        &[
+            ("--data", args.data.as_path()),
+            ("--model", args.model.as_path()),
+        ],
+    )
 }
 
-/// Runs `pwa predict`.
-pub fn run(args: PredictArgs) -> anyhow::Result<()> {
-    check_outputs(&args.data.data, &[("-o", Some(args.output.as_path()))])?;
+/// Counts the non-finite predictions: the warning naming the first one, if any.
+#[derive(Default)]
+struct NonFinite {
+    rows: usize,
+    first: Option<(usize, usize)>,
+}
+
+impl NonFinite {
+    fn see(&mut self, trial: usize, t: usize, y: impl IntoIterator<Item = f64>) {
+        if y.into_iter().any(|v| !v.is_finite()) {
+            self.rows += 1;
+            self.first.get_or_insert((trial, t));
+        }
+    }
+
+    fn warning(&self, total: usize, simulate: bool) -> Option<String> {
+        let (k, t) = self.first?;
+        Some(format!(
+            "{} of {total} predicted rows are not finite, the first at trial {k}, t = {t}{}",
+            self.rows,
+            if simulate {
+                ": the model diverges in free run"
+            } else {
+                ""
+            }
+        ))
+    }
+}
+
+/// Runs `pwa predict`; returns the number of warnings printed.
+pub fn run(args: PredictArgs) -> anyhow::Result<usize> {
+    check_output(&args.data, &args.output)?;
     let Loaded {
         model,
         data,
@@ -151,6 +189,8 @@ pub fn run(args: PredictArgs) -> anyhow::Result<()> {
         write!(csv, ",{name}")?;
     }
     csv.push('\n');
+    let mut bad = NonFinite::default();
+    let mut total = 0;
     if args.simulate {
         for (k, trial) in data.trials().iter().enumerate() {
             let (first, modes, y) = match &model {
@@ -167,6 +207,8 @@ pub fn run(args: PredictArgs) -> anyhow::Result<()> {
             };
             for (i, mode) in modes.iter().enumerate() {
                 let t = first + i;
+                bad.see(k, t, y.row(t).iter().copied());
+                total += 1;
                 write!(csv, "{k},{t},{mode}")?;
                 for v in y.row(t) {
                     write!(csv, ",{v:?}")?;
@@ -177,6 +219,8 @@ pub fn run(args: PredictArgs) -> anyhow::Result<()> {
     } else {
         let pred = model.predict_one_step(&data)?;
         for (row, &(k, t)) in pred.origin.iter().enumerate() {
+            bad.see(k, t, pred.outputs.row(row).iter().copied());
+            total += 1;
             write!(csv, "{k},{t},{}", pred.modes[row])?;
             for v in pred.outputs.row(row) {
                 write!(csv, ",{v:?}")?;
@@ -184,5 +228,7 @@ pub fn run(args: PredictArgs) -> anyhow::Result<()> {
             csv.push('\n');
         }
     }
-    write(&args.output, csv)
+    output::write_all(&[("-o", &args.output, csv.as_bytes())])?;
+    let warnings: Vec<String> = bad.warning(total, args.simulate).into_iter().collect();
+    Ok(crate::warn(&warnings))
 }

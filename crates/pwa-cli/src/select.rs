@@ -1,9 +1,12 @@
 //! `pwa select`: the selection program (k-median LP relaxation) for a loss matrix from a file.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use pwa_select::{SelectConfig, SolverChoice};
+
+use crate::identify::{IntegerLimits, select_flag};
+use crate::output;
 
 /// Arguments of `pwa select`.
 #[derive(clap::Args, Debug)]
@@ -26,6 +29,9 @@ pub struct SelectArgs {
     /// dedicated (column generation).
     #[arg(long, default_value = "auto", value_parser = ["auto", "exact", "dedicated"])]
     pub solver: String,
+    /// The branch-and-bound limits.
+    #[command(flatten)]
+    pub limits: IntegerLimits,
     /// Write the selection (with its certificate) as JSON to this file. Default: not written.
     #[arg(short = 'o', long, value_name = "selection.json")]
     pub output: Option<PathBuf>,
@@ -33,8 +39,8 @@ pub struct SelectArgs {
 
 /// Runs `pwa select`: every option and the output path are checked before the loss file is
 /// read, so that a mistake costs no computation and never overwrites the input.
-pub fn run(args: SelectArgs) -> anyhow::Result<()> {
-    let config = SelectConfig {
+pub fn run(args: SelectArgs) -> anyhow::Result<usize> {
+    let mut config = SelectConfig {
         modes: args.modes,
         outlier_cost: args.outlier_cost,
         gap_tolerance: args.gap,
@@ -45,20 +51,16 @@ pub fn run(args: SelectArgs) -> anyhow::Result<()> {
         },
         ..SelectConfig::default()
     };
+    args.limits.apply(&mut config);
     config.validate().map_err(|e| match e {
         pwa_select::SelectError::InvalidConfig { parameter, reason } => {
-            let flag = match parameter {
-                "modes" => "--modes",
-                "outlier_cost" => "--outlier-cost",
-                "gap_tolerance" => "--gap",
-                other => other,
-            };
+            let flag = select_flag(parameter).unwrap_or(parameter);
             anyhow::anyhow!("invalid {flag}: {reason}")
         }
         other => other.into(),
     })?;
     if let Some(out) = &args.output {
-        check_output(out, &args.loss)?;
+        output::check(&[("-o", out)], &[("--loss", &args.loss)])?;
     }
     let loss = pwa_core::load_matrix(&args.loss)?;
     let sel = pwa_select::select(loss.view(), &config)
@@ -83,62 +85,7 @@ pub fn run(args: SelectArgs) -> anyhow::Result<()> {
     );
     if let Some(out) = &args.output {
         let json = serde_json::to_string_pretty(&sel)?;
-        std::fs::write(out, json).with_context(|| format!("writing {}", out.display()))?;
+        output::write_all(&[("-o", out, json.as_bytes())])?;
     }
-    Ok(())
-}
-
-/// Refuses an output that is the input file (also through a symbolic link) or a directory,
-/// and checks that it can be written, before any work: an existing file is opened for writing
-/// without truncating it, a new one is created and removed again.
-fn check_output(out: &Path, input: &Path) -> anyhow::Result<()> {
-    if same_file(out, input) {
-        bail!(
-            "-o {} is the loss file itself: refusing to overwrite an input",
-            out.display()
-        );
-    }
-    if out.is_dir() {
-        bail!("-o {} is a directory, not a file", out.display());
-    }
-    let existed = out.exists();
-    std::fs::OpenOptions::new()
-        .write(true)
-        .create(true)
-        .truncate(false)
-        .open(out)
-        .with_context(|| format!("-o {} cannot be written", out.display()))?;
-    if !existed {
-        std::fs::remove_file(out)
-            .with_context(|| format!("-o {}: cannot remove the probe file", out.display()))?;
-    }
-    Ok(())
-}
-
-/// Whether `a` and `b` name the same file: equal canonical paths (symbolic links resolved),
-/// or on Unix the same device and inode (hard links). A path that does not exist yet is
-/// compared through its canonical parent directory.
-fn same_file(a: &Path, b: &Path) -> bool {
-    let canonical = |p: &Path| -> Option<PathBuf> {
-        p.canonicalize().ok().or_else(|| {
-            let parent = match p.parent() {
-                Some(d) if !d.as_os_str().is_empty() => d.canonicalize().ok()?,
-                _ => std::env::current_dir().ok()?,
-            };
-            Some(parent.join(p.file_name()?))
-        })
-    };
-    if let (Some(x), Some(y)) = (canonical(a), canonical(b))
-        && x == y
-    {
-        return true;
-    }
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::MetadataExt;
-        if let (Ok(x), Ok(y)) = (std::fs::metadata(a), std::fs::metadata(b)) {
-            return x.dev() == y.dev() && x.ino() == y.ino();
-        }
-    }
-    false
+    Ok(0)
 }

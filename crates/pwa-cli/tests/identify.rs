@@ -124,7 +124,7 @@ fn zero_modes_is_rejected() {
     args.extend(["--modes", "0"]);
     fails_with(
         identify(&fixture("pwarx_1d.csv"), &dir.join("m.json"), &args),
-        "`modes`: must be at least 1",
+        "invalid --modes: must be at least 1",
     );
 }
 

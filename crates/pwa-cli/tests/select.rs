@@ -217,7 +217,7 @@ fn output_equal_to_the_input_is_refused() {
         args.push(out.to_str().unwrap());
         expect_error(
             &args,
-            "is the loss file itself: refusing to overwrite an input",
+            "is the file given with --loss: refusing to overwrite an input",
         );
         assert_eq!(std::fs::read_to_string(&loss).unwrap(), text);
     }
