@@ -10,7 +10,9 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::bail;
-use pwa_core::{CsvSpec, DataColumns, Dataset, PartitionDomain, PwaModel, RegressorSpec, load_csv};
+use pwa_core::{
+    CoreError, CsvSpec, DataColumns, Dataset, PartitionDomain, PwaModel, RegressorSpec, load_csv,
+};
 use pwa_ident::IdentError;
 use pwa_select::{SelectConfig, SelectError};
 
@@ -102,7 +104,7 @@ pub struct IdentifyArgs {
     #[arg(long, value_enum, value_name = "LOSS")]
     pub loss: Option<Loss>,
     /// [io] Huber threshold in output units (only with --loss huber) [default: 1].
-    #[arg(long, value_name = "DELTA")]
+    #[arg(long, value_name = "DELTA", allow_negative_numbers = true)]
     pub huber_delta: Option<f64>,
     /// Column holding the trial id; a change of value starts a new trial [default: one trial].
     #[arg(long, value_name = "COL")]
@@ -114,7 +116,7 @@ pub struct IdentifyArgs {
     #[arg(long, value_name = "COL")]
     pub time_column: Option<String>,
     /// Sample period in seconds [default: 1, or inferred from --time-column].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub dt: Option<f64>,
     /// Where to write the model (JSON).
     #[arg(short = 'o', long, value_name = "FILE")]
@@ -247,6 +249,25 @@ pub fn csv_spec(
         dt: dt.or(if time.is_none() { Some(1.0) } else { None }),
         ..CsvSpec::default()
     }
+}
+
+/// Checks the CSV spec before any data are read, naming the option of a bad setting.
+pub fn check_spec(spec: &CsvSpec) -> anyhow::Result<()> {
+    spec.validate().map_err(|e| match &e {
+        CoreError::InvalidParameter { parameter, reason } => {
+            let flag = match parameter.as_str() {
+                "inputs" => "--inputs",
+                "outputs" => "--outputs",
+                "trial" => "--trial-column",
+                "mode" => "--mode-column",
+                "time" => "--time-column",
+                "dt" => "--dt",
+                _ => return e.into(),
+            };
+            anyhow::anyhow!("invalid {flag}: {reason}")
+        }
+        _ => e.into(),
+    })
 }
 
 /// The options given on the command line that the other form does not use.
@@ -384,7 +405,6 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<usize> {
     if args.huber_delta.is_some() && args.loss != Some(Loss::Huber) {
         bail!("--huber-delta is the threshold of --loss huber: give --loss huber, or drop it");
     }
-    output::check(&outputs(&args), &[("--data", args.data.as_path())])?;
     let spec = csv_spec(
         &args.inputs,
         &args.outputs,
@@ -393,6 +413,8 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<usize> {
         &args.time_column,
         args.dt,
     );
+    check_spec(&spec)?;
+    output::check(&outputs(&args), &[("--data", args.data.as_path())])?;
     if args.form == Form::Ss {
         return run_ss(&args, &spec);
     }

@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use pwa_core::{CoreError, CsvSpec, Dataset, PwaModel, load_csv};
 
-use crate::identify::csv_spec;
+use crate::identify::{check_spec, csv_spec};
 use crate::output;
 
 /// The data options shared by `pwa predict` and `pwa classify`.
@@ -46,7 +46,7 @@ pub struct DataArgs {
     pub time_column: Option<String>,
     /// Sample period in seconds [default: the model's, else 1 or inferred from the time
     /// column].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub dt: Option<f64>,
 }
 
@@ -107,6 +107,7 @@ pub fn load(args: &DataArgs) -> anyhow::Result<Loaded> {
     );
     let dt = args.dt.or(recorded.as_ref().map(|r| r.dt));
     let spec: CsvSpec = csv_spec(&inputs, &outputs, &trial, &None, &time, dt);
+    check_spec(&spec)?;
     let data = load_csv(&args.data, &spec).map_err(|e| {
         let missing = match (&e, &recorded) {
             (CoreError::CsvMissingColumn { column, .. }, Some(_)) => Some(column.clone()),

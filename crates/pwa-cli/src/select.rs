@@ -20,10 +20,10 @@ pub struct SelectArgs {
     pub modes: usize,
     /// Outlier cost rho (finite, > 0): a virtual candidate of constant loss, not counted in s.
     /// Default: none.
-    #[arg(long, value_name = "rho")]
+    #[arg(long, value_name = "rho", allow_negative_numbers = true)]
     pub outlier_cost: Option<f64>,
     /// Requested relative gap between the primal and the dual bound.
-    #[arg(long, default_value_t = 1e-6)]
+    #[arg(long, default_value_t = 1e-6, allow_negative_numbers = true)]
     pub gap: f64,
     /// Solver: auto (exact for N*T <= 5000, dedicated above), exact (Clarabel on the full LP),
     /// dedicated (column generation).

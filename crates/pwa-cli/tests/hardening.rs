@@ -391,10 +391,17 @@ fn degenerate_models_warn_on_stderr_and_in_the_report_and_strict_fails() {
         .collect();
     assert!(!printed.is_empty(), "{err}");
     assert_eq!(printed, recorded, "the report holds the printed warnings");
-    assert!(
-        printed.iter().any(|w| w.contains("not exciting")),
-        "{printed:?}"
-    );
+    // Every kind: unexciting input, empty modes, partition/assignment disagreement.
+    for kind in [
+        "not exciting",
+        "ends with no observation",
+        "partition disagrees",
+    ] {
+        assert!(
+            printed.iter().any(|w| w.contains(kind)),
+            "{kind}: {printed:?}"
+        );
+    }
     let mut strict = args.to_vec();
     strict.push("--strict");
     let o = identify_io(&data, &strict);
@@ -432,6 +439,22 @@ fn messages_name_what_is_wrong() {
     fails_with_all(
         with(&["--modes", "2", "--loss", "absolute", "--huber-delta", "2"]),
         &["--huber-delta", "--loss huber"],
+    );
+    fails_with_all(
+        with(&["--modes", "2", "--loss", "huber", "--huber-delta", "-1"]),
+        &["invalid --huber-delta", "got -1"],
+    );
+    fails_with_all(
+        with(&["--modes", "2", "--dt", "-1"]),
+        &["invalid --dt", "got -1"],
+    );
+    fails_with_all(
+        with(&["--modes", "2", "--outlier-cost", "-1"]),
+        &["invalid --outlier-cost", "got -1"],
+    );
+    fails_with_all(
+        with(&["--modes", "2", "--outputs", "y,u"]),
+        &["invalid --outputs", "more than once"],
     );
     // The exact path with a tiny outlier cost.
     fails_with_all(
