@@ -63,6 +63,12 @@ def test_fixture_truth(name):
     sel = est.selection_
     assert sel.lower_bound <= sel.integer_cost + 1e-12 and 0 <= sel.gap <= 1e-4
     assert est.counts_.sum() == len(true_modes) and est.n_modes_ == 3
+    # The library's classification of the same data (the regions of the learned partition), as
+    # `pwa classify`: -1 before the first time, and as close to the truth.
+    classes = est.classify(d["inputs"], d["outputs"])
+    assert all(c[0] == -1 and c.shape == m.shape for c, m in zip(classes, d["modes"]))
+    wrong_c, _ = best_permutation(np.concatenate([c[1:] for c in classes]), true_modes, 3)
+    assert wrong_c <= 0.03, f"classification {wrong_c}"
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +85,7 @@ def test_one_step_prediction_matches_numpy(fitted):
     pred = est.predict(d["inputs"], d["outputs"])
     got = np.concatenate([p[1:, 0] for p in pred])
     np.testing.assert_allclose(got, expect[:, 0], rtol=1e-13, atol=1e-13)
-    assert np.array_equal(np.concatenate([m[1:] for m in est.modes_of(d["inputs"], d["outputs"])]), modes)
+    assert np.array_equal(np.concatenate([m[1:] for m in est.classify(d["inputs"], d["outputs"])]), modes)
     # Rows before the first time repeat the measurement; the shape of the fitted y is kept.
     assert pred[0].shape == d["outputs"][0].shape and pred[0][0, 0] == d["outputs"][0][0, 0]
     one_d = hp.PwarxRegressor(modes=3, na=1, nb=0, nk=1).fit(d["inputs"][0], d["outputs"][0][:, 0])
@@ -131,8 +137,10 @@ def test_fit_bit_equal_with_cli(tmp_path, pwa_cli, cli_opts, py_opts):
     pwa_cli("identify", *fixture_cli_args(name), "--na", 1, "--nb", 0, "--nk", 1, "--modes", 3,
             *cli_opts, "-o", tmp_path / "m.json", "--report", tmp_path / "r.json")
     d = load(name)
-    est = hp.PwarxRegressor(modes=3, na=1, nb=0, nk=1, **py_opts).fit(d["inputs"], d["outputs"])
+    est = hp.PwarxRegressor(modes=3, na=1, nb=0, nk=1, **py_opts)
+    est.fit(d["inputs"], d["outputs"], columns=d["columns"])
     assert est.model_.to_json() == (tmp_path / "m.json").read_text()
+    assert est.model_.data == {"inputs": ["u"], "outputs": ["y"], "trial": "trial", "dt": 1.0}
     report = json.loads((tmp_path / "r.json").read_text())
     assert est.selection_.integer_cost == report["selection"]["integer_cost"]
     assert est.selection_.lower_bound == report["selection"]["lower_bound"]
@@ -151,6 +159,13 @@ def test_json_interchange_with_cli(tmp_path, pwa_cli, fitted):
     for k in range(len(pred)):
         rows = cli["trial"] == k
         assert np.array_equal(cli["y"][rows], pred[k][cli["t"][rows].astype(int), 0])
+    pwa_cli("classify", "--model", tmp_path / "py.json", *common, "-o", tmp_path / "c.csv")
+    cli = np.genfromtxt(tmp_path / "c.csv", delimiter=",", names=True, dtype=np.int64)
+    classes = est.classify(d["inputs"], d["outputs"])
+    assert len(cli) == sum(len(c) - 1 for c in classes)
+    for k in range(len(classes)):
+        rows = cli["trial"] == k
+        assert np.array_equal(cli["mode"][rows], classes[k][cli["t"][rows]])
     # CLI -> Python: a model `pwa identify` wrote predicts in Python as it does in the CLI.
     pwa_cli("identify", *common, "--na", 2, "--nb", 1, "--nk", 0, "--modes", 2,
             "-o", tmp_path / "cli.json")
@@ -189,6 +204,10 @@ def test_bad_input(fitted):
         hp.PwarxRegressor(modes=2.5).fit(d["inputs"], d["outputs"])
     with pytest.raises(ValueError, match="expecting 1 features"):
         est.predict(np.ones((10, 2)))
+    with pytest.raises(ValueError, match="window: a PWARX model has no state estimate"):
+        est.model_.classify(d["inputs"], d["outputs"], window=2)
+    with pytest.raises(ValueError, match="needs a state-space model"):
+        est.model_.estimate_states(d["inputs"], d["outputs"])
     # scikit-learn converts integer data (check_estimator requires it): the same model.
     ui = [np.round(10 * v).astype(np.int64) for v in d["inputs"]]
     a = hp.PwarxRegressor(modes=2).fit(ui, d["outputs"])

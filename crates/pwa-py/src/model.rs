@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use numpy::{PyArray1, PyArray2, ToPyArray};
 use pwa_core::{Dataset, PartitionDomain, PwaModel, PwaStateSpaceModel, PwarxModel, Trial};
-use pyo3::exceptions::{PyNotImplementedError, PyValueError};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
 
@@ -53,7 +53,44 @@ fn lib_msg(e: &(dyn std::error::Error + 'static)) -> String {
         .replacen("ValueError: ", "", 1)
 }
 
+/// `window` is a state-space setting; a PWARX model has no state estimate.
+fn no_window(window: Option<usize>) -> PyResult<()> {
+    match window {
+        None => Ok(()),
+        Some(_) => Err(PyValueError::new_err(
+            "window: a PWARX model has no state estimate (the setting is for state-space models)",
+        )),
+    }
+}
+
+/// Trials `(inputs, outputs)` and the state-estimate window of a call on data.
+type OnData<'a, 'py> = (
+    &'a [Bound<'py, PyAny>],
+    &'a [Bound<'py, PyAny>],
+    Option<usize>,
+);
+
 impl Model {
+    /// Builds the dataset of `inputs`/`outputs` and runs `arx` or `ss` (with `window`) on it with
+    /// the GIL released; `window` with a PWARX model is an error.
+    fn on_data<T: Send>(
+        &self,
+        py: Python<'_>,
+        (inputs, outputs, window): OnData<'_, '_>,
+        arx: impl FnOnce(&PwarxModel, &Dataset) -> pwa_core::Result<T> + Send,
+        ss: impl FnOnce(&PwaStateSpaceModel, &Dataset, Option<usize>) -> pwa_core::Result<T> + Send,
+    ) -> PyResult<T> {
+        let data = dataset(inputs, outputs, 1.0, None)?;
+        match &self.inner {
+            PwaModel::Arx(m) => {
+                no_window(window)?;
+                py.detach(|| arx(m, &data))
+            }
+            PwaModel::StateSpace(m) => py.detach(|| ss(m, &data, window)),
+        }
+        .map_err(lib)
+    }
+
     fn arx(&self) -> PyResult<&PwarxModel> {
         match &self.inner {
             PwaModel::Arx(m) => Ok(m),
@@ -99,6 +136,26 @@ impl Model {
     /// Writes the model as JSON to `path`.
     fn save(&self, path: PathBuf) -> PyResult<()> {
         self.inner.save_json(&path).map_err(lib)
+    }
+
+    /// The description of the data the model was identified from, as recorded by `pwa
+    /// identify` (or `fit(..., columns=...)`): a dict `inputs`, `outputs`, `trial`, `time`, `dt`,
+    /// or `None`.
+    #[getter]
+    fn data<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.inner
+            .data()
+            .map(|d| crate::convert::to_py(py, d))
+            .transpose()
+    }
+
+    /// The model with the data's column names (a dict `inputs`, `outputs` and optionally
+    /// `trial`, `time`, as JSON text) and sample period `dt` recorded (checked against p and q).
+    fn with_data(&self, columns_json: &str, dt: f64) -> PyResult<Model> {
+        let c: crate::ident::Columns = crate::convert::settings(columns_json, "column names")?;
+        Ok(Model {
+            inner: self.inner.clone().with_data(c.with_dt(dt)).map_err(lib)?,
+        })
     }
 
     /// `"pwarx"` or `"state_space"`.
@@ -208,28 +265,103 @@ impl Model {
         Ok(index_array(py, &modes))
     }
 
-    /// PWARX one-step-ahead prediction over trials (lists of input and output arrays): returns
-    /// `(outputs (N, q), modes (N,), origin (N, 2) of (trial, t))` for every regressor row.
+    /// One-step-ahead prediction from measured outputs over trials (lists of input and output
+    /// arrays, one per trial), in either form: `PwaModel::predict_one_step` for a PWARX model,
+    /// `PwaStateSpaceModel::predict_one_step` (state estimated from y(t-w+1) .. y(t), window
+    /// `window`, default the recorded one) for a state-space model; the call `pwa predict`
+    /// makes. Returns `(outputs (N, q), modes (N,), origin (N, 2) of (trial, t))`.
+    #[pyo3(signature = (inputs, outputs, window=None))]
     fn predict_one_step<'py>(
         &self,
         py: Python<'py>,
         inputs: Vec<Bound<'py, PyAny>>,
         outputs: Vec<Bound<'py, PyAny>>,
+        window: Option<usize>,
     ) -> PyResult<Bound<'py, PyTuple>> {
-        if let PwaModel::StateSpace(_) = self.inner {
-            return Err(PyNotImplementedError::new_err(
-                "one-step prediction of state-space models needs a state estimate at every \
-                 sample; the library call for it (PwaStateSpaceModel one-step predict / \
-                 estimate state, issue 13) does not exist yet",
-            ));
-        }
-        let m = self.arx()?;
-        let data = dataset(&inputs, &outputs, 1.0, None)?;
-        let pred = py.detach(|| m.predict_one_step(&data)).map_err(lib)?;
+        let pred = self.on_data(
+            py,
+            (&inputs, &outputs, window),
+            |m, d| m.predict_one_step(d),
+            |m, d, w| m.predict_one_step(d, w),
+        )?;
         (
             pred.outputs.to_pyarray(py),
             index_array(py, &pred.modes),
             origin_array(py, &pred.origin),
+        )
+            .into_pyobject(py)
+    }
+
+    /// The mode of every sample the model can classify, over trials: the region of each
+    /// regressor (PWARX, `PwarxModel::classify`), or of the state estimated from the outputs
+    /// (state space, `PwaStateSpaceModel::estimate_states` with `window`, default the recorded
+    /// one); the call `pwa classify` makes. Returns `(modes (N,), origin (N, 2))`.
+    #[pyo3(signature = (inputs, outputs, window=None))]
+    fn classify<'py>(
+        &self,
+        py: Python<'py>,
+        inputs: Vec<Bound<'py, PyAny>>,
+        outputs: Vec<Bound<'py, PyAny>>,
+        window: Option<usize>,
+    ) -> PyResult<Bound<'py, PyTuple>> {
+        let c = self.on_data(
+            py,
+            (&inputs, &outputs, window),
+            |m, d| m.classify(d),
+            |m, d, w| {
+                m.estimate_states(d, w).map(|e| pwa_core::Classification {
+                    origin: e.origin,
+                    modes: e.modes,
+                })
+            },
+        )?;
+        (index_array(py, &c.modes), origin_array(py, &c.origin)).into_pyobject(py)
+    }
+
+    /// State space: the state at every sample of every trial estimated from the measured
+    /// outputs (`PwaStateSpaceModel::estimate_states`, window `window`, default the recorded
+    /// one). Returns `(states (N, n), modes (N,), origin (N, 2), window)`.
+    #[pyo3(signature = (inputs, outputs, window=None))]
+    fn estimate_states<'py>(
+        &self,
+        py: Python<'py>,
+        inputs: Vec<Bound<'py, PyAny>>,
+        outputs: Vec<Bound<'py, PyAny>>,
+        window: Option<usize>,
+    ) -> PyResult<Bound<'py, PyTuple>> {
+        let m = self.ss()?;
+        let data = dataset(&inputs, &outputs, 1.0, None)?;
+        let e = py
+            .detach(|| m.estimate_states(&data, window))
+            .map_err(lib)?;
+        (
+            e.states.to_pyarray(py),
+            index_array(py, &e.modes),
+            origin_array(py, &e.origin),
+            e.window,
+        )
+            .into_pyobject(py)
+    }
+
+    /// State space: free run of one trial from the state estimated on its first w outputs
+    /// (`PwaStateSpaceModel::simulate_trial`, the call of `pwa predict --simulate`). Returns
+    /// `(states (T+1, n), outputs (T, q), modes (T,))`.
+    #[pyo3(signature = (u, y, window=None))]
+    fn simulate_trial<'py>(
+        &self,
+        py: Python<'py>,
+        u: &Bound<'py, PyAny>,
+        y: &Bound<'py, PyAny>,
+        window: Option<usize>,
+    ) -> PyResult<Bound<'py, PyTuple>> {
+        let m = self.ss()?;
+        let data = dataset(std::slice::from_ref(u), std::slice::from_ref(y), 1.0, None)?;
+        let trial = &data.trials()[0];
+        let sim = py.detach(|| m.simulate_trial(trial, window)).map_err(lib)?;
+        (
+            sim.states.to_pyarray(py),
+            sim.outputs.to_pyarray(py),
+            index_array(py, &sim.modes),
         )
             .into_pyobject(py)
     }

@@ -26,8 +26,9 @@ def load_csv(
     """Read trials from a CSV file exactly as ``pwa identify`` does.
 
     Returns a dict with ``inputs`` and ``outputs`` (lists of ``T x p`` and ``T x q`` float64
-    arrays, one per trial), ``modes`` (per trial an int64 array of ground-truth modes, or None)
-    and ``dt``. As on the command line, ``dt`` defaults to 1 without a time column. Errors name
+    arrays, one per trial), ``modes`` (per trial an int64 array of ground-truth modes, or None),
+    ``dt`` and ``columns`` (the column names ``inputs``, ``outputs``, ``trial``, ``time``; pass
+    them to ``fit(..., columns=...)`` to record them in the model as ``pwa identify`` does). As on the command line, ``dt`` defaults to 1 without a time column. Errors name
     the file, row and column (``ValueError``).
     """
     if dt is None and time_column is None:

@@ -101,6 +101,35 @@ def _shape_back(outs: List[np.ndarray], was_list: bool, one_d: bool) -> Any:
     return outs if was_list else outs[0]
 
 
+def _scatter(
+    values: np.ndarray, origin: np.ndarray, lengths: Sequence[int], fill: Any
+) -> List[np.ndarray]:
+    """Per trial ``k``, an array of ``lengths[k]`` rows holding ``values[r]`` at row ``t`` for
+    every ``origin[r] = (k, t)`` and ``fill`` elsewhere (``fill`` may be a list of arrays, one
+    per trial, to start from)."""
+    outs = []
+    for k, n in enumerate(lengths):
+        if isinstance(fill, list):
+            o = fill[k].copy()
+        else:
+            o = np.full((n,) + values.shape[1:], fill, dtype=values.dtype)
+        rows = origin[:, 0] == k
+        o[origin[rows, 1]] = values[rows]
+        outs.append(o)
+    return outs
+
+
+def _columns(columns: Optional[Dict[str, Any]]) -> Optional[str]:
+    """The column names to record in the model, as JSON for the binding (``None``: none)."""
+    if columns is None:
+        return None
+    keys = ("inputs", "outputs", "trial", "time")
+    unknown = set(columns) - set(keys)
+    if unknown:
+        raise ValueError(f"columns: unknown keys {sorted(unknown)} (expected {list(keys)})")
+    return settings_json({k: columns.get(k) for k in keys})
+
+
 def _labels(v: Sequence[Optional[int]]) -> np.ndarray:
     return np.array([-1 if a is None else a for a in v], dtype=np.int64)
 
@@ -230,15 +259,22 @@ class PwarxRegressor(RegressorMixin, _ModelEstimator):
             "relabel_by_partition": self.relabel_by_partition,
         }
 
-    def fit(self, X: Trials, y: Any) -> "PwarxRegressor":
+    def fit(self, X: Trials, y: Any, columns: Optional[Dict[str, Any]] = None) -> "PwarxRegressor":
         """Identify the model from inputs ``X`` and outputs ``y`` (one trial or lists of trials).
+
+        ``columns`` (the data's column names, e.g. ``load_csv(...)["columns"]``: ``inputs``,
+        ``outputs``, ``trial``, ``time``) are recorded in the model with ``dt``, as ``pwa
+        identify`` records them, so that ``pwa predict`` / ``pwa classify`` need no column options
+        (and the JSON is the command line's to the byte).
 
         Raises ``ValueError`` with the library's message for bad data (NaN, too short trials,
         mismatched shapes, an empty list of trials) or settings (``modes = 0``, ...).
         """
         us, ys, _, one_d = _trials(self, X, y, reset=True)
         assert ys is not None
-        model, report = _native.identify_arx(us, ys, float(self.dt), settings_json(self._config()))
+        model, report = _native.identify_arx(
+            us, ys, float(self.dt), settings_json(self._config()), None, _columns(columns)
+        )
         self._set_fitted(model, report, ys[0].shape[1] if ys else 1, one_d)
         return self
 
@@ -275,11 +311,7 @@ class PwarxRegressor(RegressorMixin, _ModelEstimator):
         outs = []
         if ys is not None:
             preds, _, origin = self.model_.predict_one_step(us, ys)
-            for k, yk in enumerate(ys):
-                o = yk.copy()
-                rows = origin[:, 0] == k
-                o[origin[rows, 1]] = preds[rows]
-                outs.append(o)
+            outs = _scatter(preds, origin, [len(u) for u in us], ys)
         else:
             inits = y_init if isinstance(y_init, (list, tuple)) else [y_init] * len(us)
             for u, yi in zip(us, inits):
@@ -301,18 +333,14 @@ class PwarxRegressor(RegressorMixin, _ModelEstimator):
         yp = np.concatenate([np.asarray(v)[t0:] for v in pred])
         return float(r2_score(yt, yp, sample_weight=sample_weight))
 
-    def modes_of(self, X: Trials, y: Any) -> Any:
-        """The mode (region of the partition) of every regressor row of the data, per trial;
-        ``-1`` before the first time."""
+    def classify(self, X: Trials, y: Any) -> Any:
+        """The mode (region of the partition) of every regressor row of the data, per trial
+        (int64, ``-1`` before the first time ``max(na, nk + nb)``): the library's
+        ``PwarxModel::classify``, the call of ``pwa classify``."""
         check_is_fitted(self)
         us, ys, was_list, _ = _trials(self, X, y, reset=False)
-        _, modes, origin = self.model_.predict_one_step(us, ys)
-        outs = []
-        for k, u in enumerate(us):
-            m = np.full(u.shape[0], -1, dtype=np.int64)
-            rows = origin[:, 0] == k
-            m[origin[rows, 1]] = modes[rows]
-            outs.append(m)
+        modes, origin = self.model_.classify(us, ys)
+        outs = _scatter(modes, origin, [len(u) for u in us], -1)
         return outs if was_list else outs[0]
 
     def __sklearn_tags__(self):  # type: ignore[no-untyped-def]
@@ -383,9 +411,12 @@ class StateSpacePwa(RegressorMixin, _ModelEstimator):
             "gap_tolerance": self.gap,
         }
 
-    def fit(self, X: Trials, y: Any, true_modes: Any = None) -> "StateSpacePwa":
+    def fit(
+        self, X: Trials, y: Any, true_modes: Any = None, columns: Optional[Dict[str, Any]] = None
+    ) -> "StateSpacePwa":
         """Identify the model from inputs ``X`` and outputs ``y`` (one trial or lists); optional
-        ``true_modes`` (int array per trial) only score the result (``misclassification_``)."""
+        ``true_modes`` (int array per trial) only score the result (``misclassification_``);
+        ``columns`` are recorded in the model as by :meth:`PwarxRegressor.fit`."""
         us, ys, was_list, one_d = _trials(self, X, y, reset=True)
         assert ys is not None
         truth = None
@@ -393,7 +424,7 @@ class StateSpacePwa(RegressorMixin, _ModelEstimator):
             tm = true_modes if was_list else [true_modes]
             truth = [None if m is None else [int(v) for v in np.asarray(m).ravel()] for m in tm]
         model, report = _native.identify_ss(
-            us, ys, float(self.dt), settings_json(self._config()), truth
+            us, ys, float(self.dt), settings_json(self._config()), truth, _columns(columns)
         )
         self._set_fitted(model, report, ys[0].shape[1] if ys else 1, one_d)
         return self
@@ -420,58 +451,97 @@ class StateSpacePwa(RegressorMixin, _ModelEstimator):
         order = p["submodels"][0]["a"].shape[0]
         return {"modes": model.n_modes, "order": order, "partition_domain": p["partition_domain"]}
 
-    def simulate(self, X: Trials, x0: Any) -> Dict[str, Any]:
-        """Free run from the state ``x0`` (n) under inputs ``X`` (T x p): a dict with ``states``
-        (``(T+1) x n``), ``outputs`` (``T x q``) and ``modes`` (T)."""
+    def simulate(self, X: Trials, x0: Any = None, y: Any = None) -> Dict[str, Any]:
+        """Free run of one trial under inputs ``X`` (T x p): from the state ``x0`` (n), or, with
+        measured outputs ``y`` instead, from the state estimated on the first ``w`` of them
+        (``PwaStateSpaceModel::simulate_trial``, the call of ``pwa predict --simulate``). A dict
+        with ``states`` (``(T+1) x n``), ``outputs`` (``T x q``) and ``modes`` (T)."""
         check_is_fitted(self)
-        u = _trials(self, X, None, reset=False, need_y=False)[0][0]
-        states, outputs, modes = self.model_.simulate_states(
-            np.ascontiguousarray(np.asarray(x0, dtype=np.float64)), u
-        )
+        if (x0 is None) == (y is None):
+            raise ValueError("simulate: give exactly one of x0 (the initial state) and y "
+                             "(measured outputs to estimate it from)")
+        if x0 is not None:
+            u = _trials(self, X, None, reset=False, need_y=False)[0][0]
+            states, outputs, modes = self.model_.simulate_states(
+                np.ascontiguousarray(np.asarray(x0, dtype=np.float64)), u
+            )
+        else:
+            us, ys, _, _ = _trials(self, X, y, reset=False)
+            assert ys is not None
+            states, outputs, modes = self.model_.simulate_trial(us[0], ys[0], None)
         return {"states": states, "outputs": outputs, "modes": modes}
 
-    def predict(self, X: Trials, y: Any = None, x0: Any = None) -> Any:
-        """Outputs for inputs ``X``: free run from the state ``x0`` when given.
+    def predict(self, X: Trials, y: Any = None, x0: Any = None, simulate: bool = False) -> Any:
+        """Outputs for inputs ``X`` (one trial or a list of trials), the shape of the fitted ``y``.
 
-        Without ``x0`` the state must be estimated from measured outputs ``y``: that library
-        call (``PwaStateSpaceModel`` estimate state / one-step predict, issue 13) does not
-        exist yet, so this raises ``NotImplementedError``.
+        - ``predict(X, y)``: one-step-ahead prediction from the measured outputs ``y``
+          (``PwaStateSpaceModel::predict_one_step``, the call of ``pwa predict``): y(t+1) from
+          the state estimated on y(t-w+1) .. y(t), for t + 1 >= w; rows ``t < w`` repeat the
+          measurement.
+        - ``predict(X, y, simulate=True)``: free run of each trial from the state estimated on
+          its first ``w`` outputs (``pwa predict --simulate``).
+        - ``predict(X, x0=x0)``: free run of one trial from the state ``x0``.
+
+        ``w`` is the output window of the state estimate recorded in the model (the fit's
+        ``window``, by default ``ceil(n / q)``), as for the command line.
         """
         check_is_fitted(self)
-        if x0 is None:
-            # PLACEHOLDER(issue 13): wire to the library's state estimate / one-step prediction.
-            raise NotImplementedError(
-                "StateSpacePwa.predict without x0 needs the library call that estimates the "
-                "state from measured outputs (PwaStateSpaceModel one-step predict / estimate "
-                "state, issue 13), which does not exist yet; give x0 for a free run"
-            )
-        out = self.simulate(X, x0)["outputs"]
-        return out[:, 0] if self.y_1d_ else out
+        if x0 is not None:
+            if y is not None or simulate:
+                raise ValueError("predict: x0 starts a free run; do not give y or simulate too")
+            out = self.simulate(X, x0=x0)["outputs"]
+            return out[:, 0] if self.y_1d_ else out
+        if y is None:
+            raise ValueError("predict: give the measured outputs y (one-step prediction, or "
+                             "simulate=True) or an initial state x0")
+        us, ys, was_list, _ = _trials(self, X, y, reset=False)
+        assert ys is not None
+        if simulate:
+            outs = [self.model_.simulate_trial(u, yk, None)[1] for u, yk in zip(us, ys)]
+        else:
+            preds, _, origin = self.model_.predict_one_step(us, ys, None)
+            outs = _scatter(preds, origin, [len(u) for u in us], ys)
+        return _shape_back(outs, was_list, self.y_1d_)
 
-    def classify(self, X: Trials, y: Any = None, states: Any = None) -> np.ndarray:
-        """The mode of each sample. With ``states`` (T x n): the partition at ``[x; u]`` (or
-        ``x``), by the library (``PwaStateSpaceModel::mode``). From measured outputs ``y``
-        alone it needs the library's classification (issue 13): ``NotImplementedError``."""
+    def estimate_states(self, X: Trials, y: Any) -> Any:
+        """The state at every sample estimated from the measured outputs ``y``
+        (``PwaStateSpaceModel::estimate_states``: sample t uses the window of ``w`` outputs
+        starting at ``min(t, T - w)``, outputs weighted by 1 / their standard deviation over all
+        the trials given): ``T x n`` per trial."""
         check_is_fitted(self)
-        u = _trials(self, X, None, reset=False, need_y=False)[0][0]
-        if states is None:
-            # PLACEHOLDER(issue 13): wire to the library's PwaStateSpaceModel classify.
-            raise NotImplementedError(
-                "StateSpacePwa.classify from outputs needs the library call that classifies "
-                "samples of new data (PwaStateSpaceModel classify / estimate state, issue 13), "
-                "which does not exist yet; give the states"
-            )
-        x = np.ascontiguousarray(np.asarray(states, dtype=np.float64))
-        return self.model_.modes_of_states(x, u)
+        us, ys, was_list, _ = _trials(self, X, y, reset=False)
+        states, _, origin, _ = self.model_.estimate_states(us, ys, None)
+        outs = _scatter(states, origin, [len(u) for u in us], np.nan)
+        return outs if was_list else outs[0]
+
+    def classify(self, X: Trials, y: Any = None, states: Any = None) -> Any:
+        """The mode of every sample (int64), per trial.
+
+        From measured outputs ``y``: the partition at the states estimated from them (as
+        :meth:`estimate_states`), the library's classification of new data (the call of
+        ``pwa classify``). From given ``states`` (T x n) of one trial: the partition at
+        ``[x; u]`` (or ``x``), ``PwaStateSpaceModel::mode``."""
+        check_is_fitted(self)
+        if (y is None) == (states is None):
+            raise ValueError("classify: give exactly one of y (measured outputs) and states")
+        if states is not None:
+            u = _trials(self, X, None, reset=False, need_y=False)[0][0]
+            x = np.ascontiguousarray(np.asarray(states, dtype=np.float64))
+            return self.model_.modes_of_states(x, u)
+        us, ys, was_list, _ = _trials(self, X, y, reset=False)
+        modes, origin = self.model_.classify(us, ys, None)
+        outs = _scatter(modes, origin, [len(u) for u in us], -1)
+        return outs if was_list else outs[0]
 
     def score(self, X: Trials, y: Any, sample_weight: Any = None) -> float:
-        """R^2 of the one-step-ahead prediction: needs the library's one-step prediction of
-        state-space models (issue 13), so this raises ``NotImplementedError`` for now."""
-        # PLACEHOLDER(issue 13): one-step prediction of state-space models.
-        raise NotImplementedError(
-            "StateSpacePwa.score needs one-step prediction of state-space models "
-            "(PwaStateSpaceModel one-step predict, issue 13), which does not exist yet"
-        )
+        """R^2 of the one-step-ahead prediction (``predict(X, y)``) over the predicted rows
+        (``t >= w`` of every trial)."""
+        check_is_fitted(self)
+        us, ys, _, _ = _trials(self, X, y, reset=False)
+        assert ys is not None
+        preds, _, origin = self.model_.predict_one_step(us, ys, None)
+        target = np.stack([ys[k][t] for k, t in origin]) if len(origin) else preds
+        return float(r2_score(target, preds, sample_weight=sample_weight))
 
     def to_hybrid(self, u_ref: Any = None) -> HybridSystem:
         """The continuous-time PWA hybrid system of the fitted model (sampled every ``dt``):

@@ -53,12 +53,35 @@ class Model:
         ``partition_domain`` (``"state_input"`` or ``"state_only"``)."""
     def regions(self, points: F64) -> I64:
         """The region of each row of ``points`` (N x d) under the partition."""
+    @property
+    def data(self) -> Optional[Dict[str, Any]]:
+        """The recorded description of the data (``inputs``, ``outputs``, ``trial``, ``time``,
+        ``dt``), or None."""
+    def with_data(self, columns_json: str, dt: float) -> Model:
+        """The model with the column names (JSON of ``inputs``, ``outputs``, ``trial``,
+        ``time``) and the sample period recorded."""
     def predict_one_step(
-        self, inputs: Sequence[F64], outputs: Sequence[F64]
+        self, inputs: Sequence[F64], outputs: Sequence[F64], window: Optional[int] = None
     ) -> Tuple[F64, I64, I64]:
-        """PWARX one-step-ahead prediction over trials: ``(outputs (N, q), modes (N,), origin
-        (N, 2) of (trial, t))`` per regressor row. ``NotImplementedError`` for a state-space
-        model (the library call does not exist yet, issue 13)."""
+        """One-step-ahead prediction from measured outputs over trials, either form (``pwa
+        predict``): ``(outputs (N, q), modes (N,), origin (N, 2) of (trial, t))``. ``window``
+        (state space only) overrides the recorded output window of the state estimate."""
+    def classify(
+        self, inputs: Sequence[F64], outputs: Sequence[F64], window: Optional[int] = None
+    ) -> Tuple[I64, I64]:
+        """The mode of every sample the model can classify (``pwa classify``): ``(modes (N,),
+        origin (N, 2))``; regressor rows (PWARX) or every sample (state space, by the state
+        estimated from the outputs)."""
+    def estimate_states(
+        self, inputs: Sequence[F64], outputs: Sequence[F64], window: Optional[int] = None
+    ) -> Tuple[F64, I64, I64, int]:
+        """State space: ``(states (N, n), modes (N,), origin (N, 2), window)`` estimated from
+        the measured outputs of every sample."""
+    def simulate_trial(
+        self, u: F64, y: F64, window: Optional[int] = None
+    ) -> Tuple[F64, F64, I64]:
+        """State space: free run from the state estimated on the first ``w`` outputs of one trial
+        (``pwa predict --simulate``): ``(states (T+1, n), outputs (T, q), modes (T,))``."""
     def simulate(self, u: F64, y_init: F64) -> Tuple[F64, I64, int]:
         """PWARX free run under ``u`` (T x p) from the initial outputs ``y_init`` (at least
         max(na, nk + nb) rows): ``(outputs (T, q), modes (T - first_time,), first_time)``."""
@@ -76,8 +99,10 @@ def identify_arx(
     dt: float,
     config_json: str,
     modes: Optional[Sequence[Optional[Sequence[int]]]] = None,
+    columns_json: Optional[str] = None,
 ) -> Tuple[Model, Dict[str, Any]]:
-    """``pwa_ident::arx::identify`` on the trials; ``config_json`` is an ``ArxConfig`` as JSON.
+    """``pwa_ident::arx::identify`` on the trials; ``config_json`` is an ``ArxConfig`` as JSON;
+    ``columns_json`` (column names) is recorded in the model as ``pwa identify`` does.
     Returns the model and the library's report as a dict."""
 
 def identify_ss(
@@ -86,12 +111,14 @@ def identify_ss(
     dt: float,
     config_json: str,
     modes: Optional[Sequence[Optional[Sequence[int]]]] = None,
+    columns_json: Optional[str] = None,
 ) -> Tuple[Model, Dict[str, Any]]:
     """``pwa_ident::ss::identify_ss``; ``config_json`` is an ``SsConfig`` as JSON."""
 
 def load_csv(path: Path, spec_json: str) -> Dict[str, Any]:
     """``pwa_core::load_csv``; ``spec_json`` is a ``CsvSpec`` as JSON. Returns ``inputs``,
-    ``outputs`` (lists of arrays), ``modes`` (list of int64 arrays or None) and ``dt``."""
+    ``outputs`` (lists of arrays), ``modes`` (list of int64 arrays or None), ``dt`` and
+    ``columns`` (``inputs``, ``outputs``, ``trial``, ``time``)."""
 
 def select(loss: F64, config_json: str) -> Dict[str, Any]:
     """``pwa_select::select`` on ``loss`` (N x T, C or Fortran order, read in place);
