@@ -3,19 +3,25 @@
 
 1. `select` call overhead at N = T = 500: wall time of `hybrid_pwa.select` minus the library's
    own solve time (`Selection.seconds`, measured inside `pwa_select::select`), over the solve,
-   for C- and Fortran-ordered matrices, several seeds.
+   for C- and Fortran-ordered matrices, several seeds; and side by side, alternating, the same
+   matrix solved from Rust (`crates/pwa-py/examples/select_timing.rs`, the library called
+   directly, one process per batch of runs): Python wall time / Rust wall time.
 2. Fit time: `PwarxRegressor.fit` on a 4-mode, 2000-sample PWARX data set against
    `pwa identify` (release binary, the same data and settings), alternating runs; the models
-   are compared bit for bit.
+   are compared bit for bit, and so are `pwa predict` (one step and `--simulate`) and
+   `pwa classify` on the model against the estimator's `predict` and `classify`.
 
-    python3 scripts/bench_python.py --cli target/release/pwa [--seeds 0,1,2] [--repeats 5]
+    cargo build --release -p pwa-cli && cargo build --release -p pwa-py --example select_timing
+    maturin build --release -m crates/pwa-py/Cargo.toml --out WHEELDIR   # install it in a venv
+    python3 scripts/bench_python.py --cli target/release/pwa \
+        --select-rust target/release/examples/select_timing [--seeds 0,1,2] [--repeats 5]
 
-Needs the package installed from a release build (`maturin develop --release -m
-crates/pwa-py/Cargo.toml`) and `cargo build --release -p pwa-cli`. The data sets are made here,
-seeded (`make_pwarx4`), and written to a temporary folder.
+The data sets are made here, seeded (`make_pwarx4`, `clustered`), and written to a temporary
+folder.
 """
 
 import argparse
+import itertools
 import statistics
 import subprocess
 import sys
@@ -67,26 +73,50 @@ def clustered(n, t, seed):
     return ((cand[:, None, :] - obs[None, :, :]) ** 2).sum(axis=2)
 
 
-def bench_select(seeds, repeats):
-    print("select at N = T = 500: overhead = (wall - Selection.seconds) / Selection.seconds")
-    worst = 0.0
-    for seed in seeds:
-        base = clustered(500, 500, seed)
-        for order in ("C", "F"):
-            loss = np.asarray(base, order=order)
-            walls, solves = [], []
-            for _ in range(repeats):
-                t0 = time.perf_counter()
-                sel = hp.select(loss, 3)
-                walls.append(time.perf_counter() - t0)
-                solves.append(sel.seconds)
-            w, s = statistics.median(walls), statistics.median(solves)
-            ratio = (w - s) / s
-            worst = max(worst, ratio)
-            print(f"  seed {seed} {order}: wall {w * 1e3:.3f} ms, solve {s * 1e3:.3f} ms, "
-                  f"overhead {(w - s) * 1e6:.0f} us = {100 * ratio:.2f}%  ({sel.status}, "
-                  f"{sel.solver})")
-    print(f"  worst overhead: {100 * worst:.2f}% (target < 5%)")
+def rust_select(exe, path, s, runs):
+    """Wall and library seconds of `runs` solves from Rust, and the integer cost (repr)."""
+    out = subprocess.run([str(exe), str(path), str(s), str(runs)], check=True,
+                         capture_output=True, text=True).stdout.split("\n")
+    rows = [line.split() for line in out if line.strip()]
+    return [float(r[0]) for r in rows], [float(r[1]) for r in rows], rows[-1][2]
+
+
+def bench_select(seeds, repeats, rust_exe):
+    print("select at N = T = 500, s = 3: overhead = (wall - Selection.seconds) / Selection.seconds")
+    worst, worst_rust = 0.0, 0.0
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in seeds:
+            base = clustered(500, 500, seed)
+            npy = Path(tmp) / f"loss_{seed}.npy"
+            np.save(npy, np.ascontiguousarray(base))
+            for order in ("C", "F"):
+                loss = np.asarray(base, order=order)
+                walls, solves, rust_walls = [], [], []
+                # Alternating batches: Python, then Rust on the same matrix.
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    sel = hp.select(loss, 3)
+                    walls.append(time.perf_counter() - t0)
+                    solves.append(sel.seconds)
+                    if rust_exe:
+                        # Two solves per process: the first pays the process's cold caches.
+                        rw, _, cost = rust_select(rust_exe, npy, 3, 2)
+                        rust_walls.append(rw[-1])
+                        if cost != repr(sel.integer_cost):
+                            sys.exit(f"Rust and Python costs differ: {cost} vs {sel.integer_cost!r}")
+                w, s = statistics.median(walls), statistics.median(solves)
+                ratio = (w - s) / s
+                worst = max(worst, ratio)
+                line = (f"  seed {seed} {order}: wall {w * 1e3:.3f} ms, solve {s * 1e3:.3f} ms, "
+                        f"overhead {(w - s) * 1e6:.0f} us = {100 * ratio:.2f}%")
+                if rust_walls:
+                    r = statistics.median(rust_walls)
+                    worst_rust = max(worst_rust, w / r - 1.0)
+                    line += f"; Rust wall {r * 1e3:.3f} ms, Python / Rust {w / r:.3f}"
+                print(line + f"  ({sel.status}, {sel.solver})")
+    print(f"  worst overhead: {100 * worst:.2f}% of the solve (target < 5%)")
+    if rust_exe:
+        print(f"  worst Python / Rust - 1 (same matrix, medians): {100 * worst_rust:.2f}%")
 
 
 def bench_fit(cli, seeds, repeats):
@@ -98,7 +128,7 @@ def bench_fit(cli, seeds, repeats):
         for seed in seeds:
             csv = tmp / f"pwarx4_{seed}.csv"
             write_csv(make_pwarx4(seed), csv)
-            d = hp.load_csv(csv, ["u"], ["y"], trial_column="trial")
+            d = hp.load_csv(csv, ["u"], ["y"], trial_column="trial", mode_column="mode")
             args = [str(cli), "identify", "--data", str(csv), "--inputs", "u", "--outputs", "y",
                     "--trial-column", "trial", "--na", "1", "--nb", "0", "--nk", "1",
                     "--modes", "4", "-o", str(tmp / "cli.json")]
@@ -108,31 +138,66 @@ def bench_fit(cli, seeds, repeats):
                 subprocess.run(args, check=True, capture_output=True)
                 t_cli.append(time.perf_counter() - t0)
                 t0 = time.perf_counter()
-                est = hp.PwarxRegressor(modes=4, na=1, nb=0, nk=1).fit(d["inputs"], d["outputs"])
+                est = hp.PwarxRegressor(modes=4, na=1, nb=0, nk=1)
+                est.fit(d["inputs"], d["outputs"], columns=d["columns"])
                 t_py.append(time.perf_counter() - t0)
                 t0 = time.perf_counter()
                 d2 = hp.load_csv(csv, ["u"], ["y"], trial_column="trial")
-                hp.PwarxRegressor(modes=4, na=1, nb=0, nk=1).fit(d2["inputs"], d2["outputs"])
+                e2 = hp.PwarxRegressor(modes=4, na=1, nb=0, nk=1)
+                e2.fit(d2["inputs"], d2["outputs"], columns=d2["columns"]).save(tmp / "py.json")
                 t_py_load.append(time.perf_counter() - t0)
             same = est.model_.to_json() == (tmp / "cli.json").read_text()
+            same = same and applied_equal(cli, tmp, csv, est, d)
+            truth = np.concatenate([m[1:] for m in d["modes"]])
+            got = np.concatenate([m[1:] for m in est.classify(d["inputs"], d["outputs"])])
+            wrong = min(np.mean(np.array(p)[got] != truth)
+                        for p in itertools.permutations(range(4)))
             c, p, pl = (statistics.median(v) for v in (t_cli, t_py, t_py_load))
             worst = max(worst, p / c, pl / c)
             print(f"  seed {seed}: CLI {c:.3f} s, Python fit {p:.3f} s ({p / c:.3f}x), "
-                  f"load_csv + fit {pl:.3f} s ({pl / c:.3f}x); model bit-equal: {same}; "
-                  f"counts {est.counts_.tolist()}, gap {est.selection_.gap:.1e}")
+                  f"load_csv + fit + save {pl:.3f} s ({pl / c:.3f}x); model, predictions and "
+                  f"classes bit-equal: {same}; counts {est.counts_.tolist()}, gap "
+                  f"{est.selection_.gap:.1e}, misclassification {100 * wrong:.2f}%")
             if not same:
                 sys.exit("the models differ")
     print(f"  worst ratio Python / CLI: {worst:.3f} (target <= 1.10)")
 
 
+def applied_equal(cli, tmp, csv, est, d):
+    """`pwa predict` (one step, `--simulate`) and `pwa classify` on the CLI's model equal the
+    estimator's `predict` and `classify` to the last bit."""
+    base = [str(cli), "--model", str(tmp / "cli.json"), "--data", str(csv)]
+    ok = True
+    for extra, name in (([], "p"), (["--simulate"], "s")):
+        subprocess.run([base[0], "predict", *base[1:], *extra, "-o", str(tmp / f"{name}.csv")],
+                       check=True, capture_output=True)
+        out = np.genfromtxt(tmp / f"{name}.csv", delimiter=",", names=True)
+        if extra:
+            pred = [est.predict(u, y_init=y[:1]) for u, y in zip(d["inputs"], d["outputs"])]
+        else:
+            pred = est.predict(d["inputs"], d["outputs"])
+        for k, pk in enumerate(pred):
+            rows = out["trial"] == k
+            ok &= bool(np.array_equal(out["y"][rows], pk[out["t"][rows].astype(int), 0]))
+    subprocess.run([base[0], "classify", *base[1:], "-o", str(tmp / "c.csv")], check=True,
+                   capture_output=True)
+    out = np.genfromtxt(tmp / "c.csv", delimiter=",", names=True, dtype=np.int64)
+    for k, ck in enumerate(est.classify(d["inputs"], d["outputs"])):
+        rows = out["trial"] == k
+        ok &= bool(np.array_equal(out["mode"][rows], ck[out["t"][rows]]))
+    return ok
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cli", required=True, help="the pwa binary (release)")
+    ap.add_argument("--select-rust", default=None,
+                    help="the select_timing example (release) for the side-by-side select runs")
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--repeats", type=int, default=5)
     a = ap.parse_args()
     seeds = [int(s) for s in a.seeds.split(",")]
-    bench_select(seeds, 4 * a.repeats)
+    bench_select(seeds, 4 * a.repeats, a.select_rust)
     bench_fit(a.cli, seeds, a.repeats)
 
 

@@ -140,6 +140,12 @@ def test_bad_input(system):
         system.simulate(np.array([1.0, 2.0]), 1.0, np.zeros((2, 1)))
     with pytest.raises(TypeError, match="float64"):
         system.simulate(np.array([1.0]), 1.0, np.zeros((2, 1), dtype=np.int64))
+    with pytest.raises(ValueError, match="inputs: expected a 2-D array, got 1 dimension"):
+        system.simulate(np.array([1.0]), 1.0, np.zeros(2))
+    with pytest.raises(ValueError, match="initial state entry 0 is not finite"):
+        system.simulate(np.array([np.nan]), 1.0, np.zeros((2, 1)))
+    with pytest.raises(ValueError, match="non-finite input at t = 0"):
+        system.simulate(np.array([1.0]), 1.0, np.array([[np.inf], [0.0]]))
     with pytest.raises(ValueError, match="t0 < t_end"):
         system.simulate(np.array([1.0]), -1.0, np.zeros((2, 1)))
     with pytest.raises(ValueError, match="samples"):
@@ -151,5 +157,9 @@ def test_bad_input(system):
     fin = system.extremize_final(np.array([1.0]), 1.0, np.zeros((3, 1)), weights=np.array([1.0]))
     with pytest.raises(ValueError, match="expected shape \\(3, 1\\)"):
         fin.cost(np.zeros((2, 1)))
+    with pytest.raises(ValueError, match="inputs: expected a 2-D array"):
+        fin.gradient(np.zeros(3))
+    with pytest.raises(ValueError, match="weights: expected 1 finite entries"):
+        system.extremize_final(np.array([1.0]), 1.0, np.zeros((3, 1)), weights=np.array([np.nan]))
     with pytest.raises(ValueError, match="lower"):
         fin.optimize(lower=1.0, upper=0.0)

@@ -188,6 +188,17 @@ def test_bad_input(data):
         hp.StateSpacePwa(modes=0, segment=15).fit(u, y)
     with pytest.raises(ValueError, match="at least one trial"):
         hp.StateSpacePwa().fit([], [])
+    nan_u = [v.copy() for v in u]
+    nan_u[2][9, 0] = np.nan
+    with pytest.raises(ValueError, match=r"trial 2: u: entry .*9, 0.* is not finite \(NaN\)"):
+        hp.StateSpacePwa(segment=15).fit(nan_u, y)
+    with pytest.raises(ValueError, match="2D array"):
+        hp.StateSpacePwa(segment=15).fit(u[0][:, 0], y[0])
+    # Integer inputs are converted to float64 (scikit-learn's convention): the same model.
+    ui = [np.round(20 * v).astype(np.int64) for v in u]
+    a = hp.StateSpacePwa(modes=2, order=2, segment=15).fit(ui, y)
+    b = hp.StateSpacePwa(modes=2, order=2, segment=15).fit([v.astype(np.float64) for v in ui], y)
+    assert a.model_ == b.model_
     with pytest.raises(ValueError, match="partition_domain|unknown variant"):
         hp.StateSpacePwa(partition_domain="sideways", segment=15).fit(u, y)
 
