@@ -61,7 +61,7 @@ def write_csv(rows, path):
     with open(path, "w") as f:
         f.write("trial,u,y,mode\n")
         for k, u, y, m in rows:
-            f.write(f"{k},{u!r},{y!r},{m}\n")
+            f.write(f"{k},{float(u)!r},{float(y)!r},{m}\n")
 
 
 def clustered(n, t, seed):
@@ -73,50 +73,80 @@ def clustered(n, t, seed):
     return ((cand[:, None, :] - obs[None, :, :]) ** 2).sum(axis=2)
 
 
-def rust_select(exe, path, s, runs):
+def pwarx_loss(seed, n=500, c=10):
+    """Local least-squares PWARX candidates (as the identification makes them, and as `cargo
+    xtask bench-select`): the first n regressors [y(t-1), u(t-1), 1] of `make_pwarx4`, candidate
+    k fitted on regressor k and its c nearest neighbours (standardized), L[k, t] its squared
+    residual at t."""
+    rows = make_pwarx4(seed, trials=1, samples=n + 1)
+    u = np.array([r[1] for r in rows])
+    y = np.array([r[2] for r in rows])
+    phi = np.column_stack([y[:-1], u[:-1], np.ones(n)])
+    target = y[1:]
+    z = (phi[:, :2] - phi[:, :2].mean(axis=0)) / phi[:, :2].std(axis=0)
+    dist = ((z[:, None, :] - z[None, :, :]) ** 2).sum(axis=2)
+    loss = np.empty((n, n))
+    for k in range(n):
+        nb = np.argsort(dist[k], kind="stable")[: c + 1]
+        theta = np.linalg.lstsq(phi[nb], target[nb], rcond=None)[0]
+        loss[k] = (target - phi @ theta) ** 2
+    return loss
+
+
+def rust_select(exe, path, s, runs, order):
     """Wall and library seconds of `runs` solves from Rust, and the integer cost (repr)."""
-    out = subprocess.run([str(exe), str(path), str(s), str(runs)], check=True,
+    out = subprocess.run([str(exe), str(path), str(s), str(runs), order], check=True,
                          capture_output=True, text=True).stdout.split("\n")
     rows = [line.split() for line in out if line.strip()]
     return [float(r[0]) for r in rows], [float(r[1]) for r in rows], rows[-1][2]
 
 
-def bench_select(seeds, repeats, rust_exe):
-    print("select at N = T = 500, s = 3: overhead = (wall - Selection.seconds) / Selection.seconds")
-    worst, worst_rust = 0.0, 0.0
+def bench_select(seeds, rounds, rust_exe, per_round=5):
+    print("select at N = T = 500, s = 3 (medians): A = Python wall / library time inside the "
+          "call - 1 (Selection.seconds); B = Python wall / Rust wall - 1 (the same matrix and "
+          f"settings and memory order from crates/pwa-py/examples/select_timing.rs; median over "
+          f"{rounds} alternating rounds of the ratio of the round's medians), {per_round} solves "
+          "per round (Rust: one process per round, its first solve dropped)")
+    worst_a, worst_b = 0.0, 0.0
     with tempfile.TemporaryDirectory() as tmp:
-        for seed in seeds:
-            base = clustered(500, 500, seed)
-            npy = Path(tmp) / f"loss_{seed}.npy"
-            np.save(npy, np.ascontiguousarray(base))
-            for order in ("C", "F"):
-                loss = np.asarray(base, order=order)
-                walls, solves, rust_walls = [], [], []
-                # Alternating batches: Python, then Rust on the same matrix.
-                for _ in range(repeats):
-                    t0 = time.perf_counter()
-                    sel = hp.select(loss, 3)
-                    walls.append(time.perf_counter() - t0)
-                    solves.append(sel.seconds)
-                    if rust_exe:
-                        # Two solves per process: the first pays the process's cold caches.
-                        rw, _, cost = rust_select(rust_exe, npy, 3, 2)
-                        rust_walls.append(rw[-1])
-                        if cost != repr(sel.integer_cost):
-                            sys.exit(f"Rust and Python costs differ: {cost} vs {sel.integer_cost!r}")
-                w, s = statistics.median(walls), statistics.median(solves)
-                ratio = (w - s) / s
-                worst = max(worst, ratio)
-                line = (f"  seed {seed} {order}: wall {w * 1e3:.3f} ms, solve {s * 1e3:.3f} ms, "
-                        f"overhead {(w - s) * 1e6:.0f} us = {100 * ratio:.2f}%")
-                if rust_walls:
-                    r = statistics.median(rust_walls)
-                    worst_rust = max(worst_rust, w / r - 1.0)
-                    line += f"; Rust wall {r * 1e3:.3f} ms, Python / Rust {w / r:.3f}"
-                print(line + f"  ({sel.status}, {sel.solver})")
-    print(f"  worst overhead: {100 * worst:.2f}% of the solve (target < 5%)")
+        for family, make in (("clustered", lambda sd: clustered(500, 500, sd)),
+                             ("pwarx", pwarx_loss)):
+            for seed in seeds:
+                base = make(seed)
+                npy = Path(tmp) / f"loss_{family}_{seed}.npy"
+                np.save(npy, np.ascontiguousarray(base))
+                for order in ("C", "F"):
+                    loss = np.asarray(base, order=order)
+                    walls, solves, rust_walls, ratios = [], [], [], []
+                    for _ in range(rounds):
+                        round_walls = []
+                        for _ in range(per_round):
+                            t0 = time.perf_counter()
+                            sel = hp.select(loss, 3)
+                            round_walls.append(time.perf_counter() - t0)
+                            solves.append(sel.seconds)
+                        walls += round_walls
+                        if rust_exe:
+                            rw, _, cost = rust_select(rust_exe, npy, 3, per_round + 1, order)
+                            rust_walls += rw[1:]
+                            ratios.append(statistics.median(round_walls) / statistics.median(rw[1:]))
+                            if cost != repr(sel.integer_cost):
+                                sys.exit(f"Rust and Python costs differ: {cost} vs "
+                                         f"{sel.integer_cost!r}")
+                    w, s = statistics.median(walls), statistics.median(solves)
+                    a = w / s - 1.0
+                    worst_a = max(worst_a, a)
+                    line = (f"  {family} seed {seed} {order}: Python wall {w * 1e3:.3f} ms, "
+                            f"inside {s * 1e3:.3f} ms, A = {100 * a:.2f}% ({(w - s) * 1e6:.0f} us)")
+                    if rust_walls:
+                        r = statistics.median(rust_walls)
+                        b = statistics.median(ratios) - 1.0
+                        worst_b = max(worst_b, b)
+                        line += f"; Rust wall {r * 1e3:.3f} ms, B = {100 * b:+.2f}%"
+                    print(line + f"  [{sel.status}]")
+    print(f"  worst A: {100 * worst_a:.2f}% (target < 5%)")
     if rust_exe:
-        print(f"  worst Python / Rust - 1 (same matrix, medians): {100 * worst_rust:.2f}%")
+        print(f"  worst B: {100 * worst_b:+.2f}% (target < 5%)")
 
 
 def bench_fit(cli, seeds, repeats):
@@ -194,11 +224,14 @@ def main():
     ap.add_argument("--select-rust", default=None,
                     help="the select_timing example (release) for the side-by-side select runs")
     ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--only", choices=["select", "fit"], default=None)
     ap.add_argument("--repeats", type=int, default=5)
     a = ap.parse_args()
     seeds = [int(s) for s in a.seeds.split(",")]
-    bench_select(seeds, 4 * a.repeats, a.select_rust)
-    bench_fit(a.cli, seeds, a.repeats)
+    if a.only in (None, "select"):
+        bench_select(seeds, 2 * a.repeats, a.select_rust)
+    if a.only in (None, "fit"):
+        bench_fit(a.cli, seeds, a.repeats)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,8 @@
 //! `crates/pwa-py/python/hybrid_pwa`; `docs/python.md` is the user's guide.
 //!
 //! - [`model`]: `Model` (a `pwa_core::PwaModel`: JSON shared with the command line, parameters,
-//!   prediction, simulation, pickling).
+//!   one-step prediction, classification and state estimates from measured outputs (the calls of
+//!   `pwa predict` and `pwa classify`), simulation, pickling).
 //! - [`ident`]: `identify_arx`, `identify_ss`, `load_csv`.
 //! - [`select`]: `select` on any loss matrix.
 //! - [`control`]: `HybridSystem` (the continuous-time form of a state-space model) and

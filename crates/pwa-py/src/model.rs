@@ -1,5 +1,5 @@
-//! `Model`: a `pwa_core::PwaModel` (either form) with its JSON, parameters, prediction and
-//! simulation.
+//! `Model`: a `pwa_core::PwaModel` (either form) with its JSON, parameters, one-step
+//! prediction, classification and state estimates from measured outputs, and simulation.
 
 use std::path::PathBuf;
 
