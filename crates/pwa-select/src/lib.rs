@@ -18,6 +18,10 @@
 //! a small restricted LP, also available matrix-free through a [`LossOracle`]
 //! ([`select_matrix_free`]). See `docs/selection.md` for the mathematics and measured numbers.
 //!
+//! The priced form (a cost `lambda` per selected candidate instead of the budget `s`:
+//! [`select_priced`]) and its path over `lambda` with the certified cost at every `s`
+//! ([`selection_path`]) are built on the same solvers; see `docs/structure.md`.
+//!
 //! ```
 //! use ndarray::array;
 //! use pwa_select::{select, SelectConfig};
@@ -39,6 +43,7 @@ mod integer;
 mod ipm;
 mod lp;
 mod master;
+mod path;
 mod pruned;
 mod solve;
 mod source;
@@ -48,6 +53,7 @@ use serde::{Deserialize, Serialize};
 pub use generate::{
     CandidateGenerator, GeneratedSelection, GenerationRequest, select_with_generator,
 };
+pub use path::{PathPoint, PricedSelection, SelectionPath, select_priced, selection_path};
 pub use solve::{select, select_matrix_free};
 
 /// Which solver [`select`] uses.

@@ -120,6 +120,18 @@ pub(crate) fn solve_with_dual(
     src: Source<'_>,
     cfg: &SelectConfig,
 ) -> Result<(Selection, Vec<f64>), SelectError> {
+    solve_with_dual_warm(src, cfg, &[])
+}
+
+/// [`solve_with_dual`] warm-started from `warm` (candidate indices, e.g. the selection at a
+/// smaller `s` on a path): it is a second integer start, improved by the swap local search; the
+/// better of it and the greedy solution is kept and is column generation's first active set.
+/// The certificate does not depend on it.
+pub(crate) fn solve_with_dual_warm(
+    src: Source<'_>,
+    cfg: &SelectConfig,
+    warm: &[usize],
+) -> Result<(Selection, Vec<f64>), SelectError> {
     let start = Instant::now();
     cfg.validate()?;
     let (n, t) = (src.n(), src.t());
@@ -137,7 +149,7 @@ pub(crate) fn solve_with_dual(
     let m = scan(&src, &mut passes)?.max(cfg.outlier_cost.unwrap_or(0.0));
     let factor = scale_factor(m);
     if factor == 1.0 {
-        return solve_scaled(src, cfg, start, passes);
+        return solve_scaled(src, cfg, start, passes, warm);
     }
     let scaled = Scaled { inner: src, factor };
     let orig_rho = cfg.outlier_cost;
@@ -146,7 +158,7 @@ pub(crate) fn solve_with_dual(
     cfg.outlier_cost = cfg
         .outlier_cost
         .map(|r| (r * factor).max(f64::from_bits(1)));
-    let (mut sel, mut v) = solve_scaled(Source::Oracle(&scaled), &cfg, start, 0)?;
+    let (mut sel, mut v) = solve_scaled(Source::Oracle(&scaled), &cfg, start, 0, warm)?;
     // Back to the caller's scale. The scaling is exact, except that scaling down rounds each
     // loss (and rho) by at most `delta` (half the smallest subnormal, in the caller's units)
     // where it underflows; every observation's LP cost moves by at most `delta` with them. The
@@ -194,6 +206,7 @@ fn solve_scaled(
     cfg: &SelectConfig,
     start: Instant,
     mut passes: usize,
+    warm: &[usize],
 ) -> Result<(Selection, Vec<f64>), SelectError> {
     let (n, t) = (src.n(), src.t());
     let (s, rho, tol) = (cfg.modes, cfg.outlier_cost, cfg.gap_tolerance);
@@ -247,6 +260,17 @@ fn solve_scaled(
     let mut st = integer::greedy(&src, s, rho, &mut passes);
     if cfg.local_search {
         st = integer::local_search(&src, st, s, rho, cfg.max_swap_passes, &mut passes);
+    }
+    let mut warm: Vec<usize> = warm.iter().copied().filter(|&k| k < n).collect();
+    warm.truncate(s);
+    if !warm.is_empty() {
+        let mut st2 = IntegerState::new(&src, warm, rho);
+        if cfg.local_search {
+            st2 = integer::local_search(&src, st2, s, rho, cfg.max_swap_passes, &mut passes);
+        }
+        if st2.cost < st.cost {
+            st = st2;
+        }
     }
 
     let mut count = RoundCounts::default();
