@@ -43,6 +43,7 @@ pub mod loss;
 pub mod score;
 pub mod ss;
 mod ss_refit;
+pub mod structure;
 pub mod subspace;
 pub mod synth;
 

@@ -1,0 +1,616 @@
+//! The number of modes `s` from data: the selection path over `s` (certified cost and bound at
+//! every `s`, and the prices of the priced program that reach it), trial-wise held-out
+//! validation of the one-step prediction error of the model identified at each `s`, an
+//! information criterion, and the choice of `s` by the one-standard-error rule.
+//!
+//! * Cost path: the loss matrix of the pipeline's candidates on all the data, and
+//!   [`pwa_select::selection_path`] on it (eq. 8 at `s = 1..=max`, warm-started, certified).
+//! * Validation: the trials are dealt into `K = min(folds, trials)` folds (trial `i` into fold
+//!   `i mod K`; a trial is never split). For every fold and every `s` the pipeline identifies
+//!   a model on the other folds' trials ([`crate::arx::identify`] or [`crate::identify_ss`],
+//!   unchanged) and predicts one step ahead on each held-out trial; a trial's error is its
+//!   mean squared one-step error over samples and outputs, each output divided by its variance
+//!   over all the data (so outputs of different scales weigh alike). `validation_error(s)` is
+//!   the mean over trials, `validation_se(s)` the standard error of that mean
+//!   (`sd / sqrt(trials)`).
+//! * Criterion (BIC): the model identified on all the data at `s`, its one-step residuals
+//!   normalized as above, `n ln(RSS / n) + k ln n` with `n` residuals and `k` parameters (the
+//!   submodels' entries plus `(s - 1)(d + 1)` for the partition's hyperplanes in dimension `d`).
+//! * Choice: `s_best` minimises the validation error; the chosen `s` is the smallest whose
+//!   error is at most `validation_error(s_best) + se_factor * validation_se(s_best)` (the
+//!   one-standard-error rule with `se_factor = 1`). With one trial there is nothing to hold
+//!   out: the documented fallback is the least criterion, with a warning in the path.
+//!
+//! See `docs/structure.md`.
+
+use std::time::Instant;
+
+use ndarray::Array2;
+use pwa_core::{Dataset, PwaModel, Trial};
+use pwa_select::{SelectConfig, SelectionPath, selection_path};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::IdentError;
+use crate::arx::{ArxConfig, ArxReport, identify};
+use crate::candidates::fit_candidates;
+use crate::loss::loss_matrix;
+use crate::ss::{SsConfig, SsLoss, SsReport, identify_ss, ss_candidates};
+
+/// Seconds the branch-and-bound of a validation fit's selection may take (the user's limit
+/// when lower): above the true `s` the selection LPs are often fractional, and 5 s (the
+/// default) per fit and fold dominated the path (measured in `docs/structure.md`).
+pub const VALIDATION_INTEGER_TIME: f64 = 0.5;
+
+/// Which identification pipeline the path runs (its settings; the number of modes in them is
+/// replaced by each `s` of the path).
+#[derive(Clone, Debug)]
+pub enum Pipeline {
+    /// Input/output (PWARX) form, [`crate::arx::identify`].
+    Arx(ArxConfig),
+    /// State-space form, [`crate::identify_ss`].
+    Ss(SsConfig),
+}
+
+/// The pipeline's report of one identification.
+#[derive(Clone, Debug, Serialize)]
+pub enum PipelineReport {
+    /// Of [`crate::arx::identify`].
+    Arx(Box<ArxReport>),
+    /// Of [`crate::identify_ss`].
+    Ss(Box<SsReport>),
+}
+
+impl Pipeline {
+    fn with_modes(&self, s: usize) -> Pipeline {
+        match self {
+            Pipeline::Arx(c) => {
+                let mut c = c.clone();
+                c.select.modes = s;
+                Pipeline::Arx(c)
+            }
+            Pipeline::Ss(c) => Pipeline::Ss(SsConfig {
+                modes: s,
+                ..c.clone()
+            }),
+        }
+    }
+
+    /// The settings of the fits on validation folds: the same, with the branch-and-bound of the
+    /// selection limited to [`VALIDATION_INTEGER_TIME`] seconds (an unproved integer solution
+    /// there changes a held-out error, not a certificate the user sees).
+    fn for_validation(self) -> Pipeline {
+        match self {
+            Pipeline::Arx(mut c) => {
+                c.select.integer_time_limit =
+                    c.select.integer_time_limit.min(VALIDATION_INTEGER_TIME);
+                Pipeline::Arx(c)
+            }
+            // The state-space pipeline's selection settings are fixed by `SsConfig`.
+            p => p,
+        }
+    }
+
+    /// Identifies a model on `data` with the pipeline, unchanged.
+    pub fn identify(&self, data: &Dataset) -> Result<(PwaModel, PipelineReport), IdentError> {
+        match self {
+            Pipeline::Arx(c) => {
+                identify(data, c).map(|(m, r)| (m, PipelineReport::Arx(Box::new(r))))
+            }
+            Pipeline::Ss(c) => identify_ss(data, c)
+                .map(|(m, r)| (PwaModel::StateSpace(m), PipelineReport::Ss(Box::new(r)))),
+        }
+    }
+
+    /// The settings of the selection step (the path's solver settings).
+    fn select_config(&self) -> SelectConfig {
+        match self {
+            Pipeline::Arx(c) => c.select.clone(),
+            Pipeline::Ss(c) => SelectConfig {
+                outlier_cost: c.outlier_cost,
+                gap_tolerance: c.gap_tolerance,
+                solver: c.solver,
+                ..SelectConfig::default()
+            },
+        }
+    }
+
+    /// The loss matrix of the pipeline's candidates on all of `data` (as its selection sees
+    /// it); `window` is the state-space pipeline's output window (from its report).
+    fn loss_matrix(&self, data: &Dataset, window: usize) -> Result<Array2<f64>, IdentError> {
+        let matrix = match self {
+            Pipeline::Arx(c) => {
+                let reg = data.regressors(&c.regressor)?;
+                let cands = fit_candidates(reg.matrix.view(), reg.targets.view(), &c.candidates)?;
+                check_dense(cands.len(), reg.matrix.nrows(), c.dense_loss_limit)?;
+                loss_matrix(&cands, reg.matrix.view(), reg.targets.view(), c.loss)?
+            }
+            Pipeline::Ss(c) => {
+                let (cands, _, _) = ss_candidates(data, c)?;
+                let weights = if c.normalize_outputs {
+                    pwa_core::estimate::output_weights(data)
+                } else {
+                    vec![1.0; data.n_outputs()]
+                };
+                let fits: Vec<_> = cands.into_iter().map(|c| c.fit).collect();
+                let loss = SsLoss::new(data, &fits, window, &weights)?;
+                check_dense(fits.len(), loss.observations().len(), c.dense_loss_limit)?;
+                loss.matrix()
+            }
+        };
+        Ok(matrix)
+    }
+}
+
+fn check_dense(n: usize, t: usize, limit: usize) -> Result<(), IdentError> {
+    if n.saturating_mul(t) > limit {
+        return Err(IdentError::InvalidSetting {
+            name: "dense_loss_limit",
+            reason: format!(
+                "the selection path needs the dense loss matrix, {n} candidates x {t} \
+                 observations, above the limit of {limit} entries"
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Settings of [`modes_path`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StructureConfig {
+    /// Largest number of modes on the path (default 8; at least 1, at most the number of
+    /// candidates).
+    pub max_modes: usize,
+    /// Folds of the trial-wise validation (default 5; at least 2): `min(folds, trials)` are used.
+    pub folds: usize,
+    /// The tolerance of the choice in standard errors of the best validation error (default 1:
+    /// the one-standard-error rule; finite, >= 0).
+    pub se_factor: f64,
+}
+
+impl Default for StructureConfig {
+    fn default() -> Self {
+        Self {
+            max_modes: 8,
+            folds: 5,
+            se_factor: 1.0,
+        }
+    }
+}
+
+impl StructureConfig {
+    /// Checks the settings.
+    pub fn validate(&self) -> Result<(), IdentError> {
+        if self.max_modes == 0 {
+            return Err(IdentError::InvalidSetting {
+                name: "max_modes",
+                reason: "must be at least 1, got 0".into(),
+            });
+        }
+        if self.folds < 2 {
+            return Err(IdentError::InvalidSetting {
+                name: "folds",
+                reason: format!("must be at least 2, got {}", self.folds),
+            });
+        }
+        if !(self.se_factor.is_finite() && self.se_factor >= 0.0) {
+            return Err(IdentError::InvalidSetting {
+                name: "se_factor",
+                reason: format!("must be finite and >= 0, got {}", self.se_factor),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// How the suggested `s` was chosen.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ChoiceRule {
+    /// The smallest `s` within `se_factor` standard errors of the least validation error.
+    OneStandardError,
+    /// The least information criterion (one trial: nothing to hold out).
+    Criterion,
+}
+
+/// One `s` of a [`ModesPath`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModesPoint {
+    /// The number of modes `s` asked for.
+    pub modes: usize,
+    /// The certified cost `C(s)` of the selection (eq. 8) on all the data.
+    pub cost: f64,
+    /// Its proved lower bound.
+    pub bound: f64,
+    /// Prices `lambda` per mode at which the priced selection reaches `s` (see
+    /// [`pwa_select::PathPoint::lambda_range`]); `None` when none does.
+    pub lambda_range: Option<(f64, f64)>,
+    /// Modes of the model identified on all the data at `s` (fewer when a selected submodel
+    /// explains nothing); `None` when that identification failed.
+    pub fitted_modes: Option<usize>,
+    /// Normalized one-step mean squared error of that model on all the data.
+    pub training_error: Option<f64>,
+    /// Its information criterion (BIC, see the module docs).
+    pub criterion: Option<f64>,
+    /// Mean held-out error over the trials; `None` with one trial or when a fold's fit failed.
+    pub validation_error: Option<f64>,
+    /// Standard error of `validation_error`.
+    pub validation_se: Option<f64>,
+    /// Why identifications at this `s` failed (fold, error), if any did.
+    pub failures: Vec<String>,
+}
+
+/// The path over the number of modes, with the suggested `s`.
+#[derive(Clone, Debug, Serialize)]
+pub struct ModesPath {
+    /// One point per `s = 1..=max_modes`.
+    pub points: Vec<ModesPoint>,
+    /// The suggested number of modes.
+    pub chosen: usize,
+    /// How it was chosen.
+    pub rule: ChoiceRule,
+    /// Folds of the validation (0 with one trial).
+    pub folds: usize,
+    /// Candidates of the selection on all the data.
+    pub n_candidates: usize,
+    /// The settings.
+    pub config: StructureConfig,
+    /// What the user should know (e.g. the one-trial fallback).
+    pub warnings: Vec<String>,
+    /// Seconds of the selection path on all the data.
+    pub selection_seconds: f64,
+    /// Seconds of the whole path (every fit).
+    pub seconds: f64,
+}
+
+/// The path and the model identified on all the data at the chosen `s`, with its report.
+pub struct ModesChoice {
+    /// The path.
+    pub path: ModesPath,
+    /// The model at `path.chosen`.
+    pub model: PwaModel,
+    /// Its pipeline report.
+    pub report: PipelineReport,
+}
+
+/// Per output, the variance of the outputs over all samples of `data` (1 where it is 0).
+fn output_variances(data: &Dataset) -> Vec<f64> {
+    let q = data.n_outputs();
+    let (mut sum, mut sq, mut n) = (vec![0.0; q], vec![0.0; q], 0usize);
+    for tr in data.trials() {
+        for row in tr.y().outer_iter() {
+            for (j, &v) in row.iter().enumerate() {
+                sum[j] += v;
+                sq[j] += v * v;
+            }
+            n += 1;
+        }
+    }
+    (0..q)
+        .map(|j| {
+            let m = sum[j] / n.max(1) as f64;
+            let v = sq[j] / n.max(1) as f64 - m * m;
+            if v > 0.0 && v.is_finite() { v } else { 1.0 }
+        })
+        .collect()
+}
+
+/// Sum of normalized squared one-step errors of `model` on `data` and their count; `None` when
+/// a prediction is not finite or there is nothing to predict.
+fn one_step_sse(model: &PwaModel, data: &Dataset, var: &[f64]) -> Option<(f64, usize)> {
+    let pred = model.predict_one_step(data).ok()?;
+    let mut sse = 0.0;
+    for (p, t) in pred.outputs.outer_iter().zip(pred.targets.outer_iter()) {
+        for (j, (a, b)) in p.iter().zip(t.iter()).enumerate() {
+            sse += (a - b) * (a - b) / var[j];
+        }
+    }
+    let n = pred.outputs.len();
+    (n > 0 && sse.is_finite()).then_some((sse, n))
+}
+
+/// Parameters of `model`: submodel entries plus `(s - 1)(d + 1)` for the partition.
+fn parameters(model: &PwaModel) -> usize {
+    let s = model.n_modes();
+    let (per_mode, d) = match model {
+        PwaModel::Arx(m) => (m.submodels[0].theta().len(), m.regressor_dim()),
+        PwaModel::StateSpace(m) => {
+            let (n, p, q) = (m.n_states(), m.n_inputs(), m.n_outputs());
+            ((n + q) * (n + p + 1), m.partition.dim())
+        }
+    };
+    s * per_mode + s.saturating_sub(1) * (d + 1)
+}
+
+/// The path over `s = 1..=config.max_modes` for `data` with `pipeline` (see the module docs).
+///
+/// Errors: invalid settings, `max_modes` above the number of candidates, and those of the
+/// pipeline on all the data (a failure on a validation fold is recorded in the point instead).
+pub fn modes_path(
+    data: &Dataset,
+    pipeline: &Pipeline,
+    config: &StructureConfig,
+) -> Result<ModesChoice, IdentError> {
+    let start = Instant::now();
+    config.validate()?;
+    let var = output_variances(data);
+    let max = config.max_modes;
+    // Fits on all the data (the criterion, and the model returned).
+    let mut full: Vec<Option<(PwaModel, PipelineReport)>> = Vec::with_capacity(max);
+    let mut failures: Vec<Vec<String>> = vec![Vec::new(); max];
+    let mut window = 0;
+    for s in 1..=max {
+        match pipeline.with_modes(s).identify(data) {
+            Ok((model, report)) => {
+                if let PipelineReport::Ss(r) = &report {
+                    window = r.window;
+                }
+                full.push(Some((model, report)));
+            }
+            // The settings and the data are checked by the first fit: its errors are the
+            // caller's. (s above the number of candidates is checked below, by the path.)
+            Err(e) if s == 1 => return Err(e),
+            Err(IdentError::InvalidSetting { name: "modes", .. }) => {
+                return Err(too_many(max, data, pipeline, window));
+            }
+            Err(e) => {
+                failures[s - 1].push(format!("all data: {e}"));
+                full.push(None);
+            }
+        }
+    }
+    let loss = pipeline.loss_matrix(data, window)?;
+    let n_candidates = loss.nrows();
+    if max > n_candidates {
+        return Err(too_many_n(max, n_candidates));
+    }
+    let t0 = Instant::now();
+    let sel_path: SelectionPath = selection_path(loss.view(), &pipeline.select_config(), max)?;
+    let selection_seconds = t0.elapsed().as_secs_f64();
+    drop(loss);
+
+    // Held-out validation, trial-wise.
+    let trials = data.trials();
+    let k = config.folds.min(trials.len());
+    let mut warnings = Vec::new();
+    let mut per_trial: Vec<Vec<Option<f64>>> = vec![vec![None; trials.len()]; max];
+    if trials.len() < 2 {
+        warnings.push(
+            "one trial: no trial-wise validation is possible (trials are never split); s is \
+             chosen by the information criterion (BIC) instead"
+                .to_string(),
+        );
+    } else {
+        for fold in 0..k {
+            let train: Vec<Trial> = (0..trials.len())
+                .filter(|i| i % k != fold)
+                .map(|i| trials[i].clone())
+                .collect();
+            let train = Dataset::new(train)?;
+            let held: Vec<usize> = (0..trials.len()).filter(|i| i % k == fold).collect();
+            for s in 1..=max {
+                match pipeline.with_modes(s).for_validation().identify(&train) {
+                    Ok((model, _)) => {
+                        for &i in &held {
+                            let one = Dataset::new(vec![trials[i].clone()])?;
+                            per_trial[s - 1][i] =
+                                one_step_sse(&model, &one, &var).map(|(e, n)| e / n as f64);
+                            if per_trial[s - 1][i].is_none() {
+                                failures[s - 1].push(format!(
+                                    "fold {fold}: no finite prediction of trial {i}"
+                                ));
+                            }
+                        }
+                    }
+                    Err(e) => failures[s - 1].push(format!("fold {fold}: {e}")),
+                }
+            }
+        }
+    }
+
+    let mut points = Vec::with_capacity(max);
+    for s in 1..=max {
+        let p = &sel_path.points[s - 1];
+        let (fitted_modes, training_error, criterion) = match &full[s - 1] {
+            Some((model, _)) => match one_step_sse(model, data, &var) {
+                Some((rss, n)) => {
+                    let nf = n as f64;
+                    let bic = nf * (rss / nf).max(f64::MIN_POSITIVE).ln()
+                        + parameters(model) as f64 * nf.ln();
+                    (Some(model.n_modes()), Some(rss / nf), Some(bic))
+                }
+                None => (Some(model.n_modes()), None, None),
+            },
+            None => (None, None, None),
+        };
+        let errs: Option<Vec<f64>> = if trials.len() < 2 {
+            None
+        } else {
+            per_trial[s - 1].iter().copied().collect()
+        };
+        let (validation_error, validation_se) = match errs {
+            Some(e) => {
+                let n = e.len() as f64;
+                let mean = e.iter().sum::<f64>() / n;
+                let var = e.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1.0);
+                (Some(mean), Some((var / n).sqrt()))
+            }
+            None => (None, None),
+        };
+        points.push(ModesPoint {
+            modes: s,
+            cost: p.selection.integer_cost,
+            bound: p.bound,
+            lambda_range: p.lambda_range,
+            fitted_modes,
+            training_error,
+            criterion,
+            validation_error,
+            validation_se,
+            failures: std::mem::take(&mut failures[s - 1]),
+        });
+    }
+    let (chosen, rule) = choose(&points, config.se_factor)?;
+    let (model, report) = full[chosen - 1]
+        .take()
+        .ok_or_else(|| IdentError::Unidentifiable {
+            reason: format!("the identification on all the data failed at the chosen s = {chosen}"),
+        })?;
+    let path = ModesPath {
+        points,
+        chosen,
+        rule,
+        folds: if trials.len() < 2 { 0 } else { k },
+        n_candidates,
+        config: config.clone(),
+        warnings,
+        selection_seconds,
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    Ok(ModesChoice {
+        path,
+        model,
+        report,
+    })
+}
+
+fn too_many_n(max: usize, n: usize) -> IdentError {
+    IdentError::InvalidSetting {
+        name: "max_modes",
+        reason: format!("{max} modes asked for, but there are only {n} candidates"),
+    }
+}
+
+/// The error for a `max_modes` that the pipeline found above its number of candidates.
+fn too_many(max: usize, data: &Dataset, pipeline: &Pipeline, window: usize) -> IdentError {
+    match pipeline.loss_matrix(data, window) {
+        Ok(m) => too_many_n(max, m.nrows()),
+        Err(e) => e,
+    }
+}
+
+/// The suggested `s`: the one-standard-error rule on the validation errors, or (none
+/// available) the least criterion.
+fn choose(points: &[ModesPoint], se_factor: f64) -> Result<(usize, ChoiceRule), IdentError> {
+    let best = points
+        .iter()
+        .filter_map(|p| Some((p.validation_error?, p.validation_se?, p.modes)))
+        .min_by(|a, b| a.0.total_cmp(&b.0));
+    if let Some((err, se, _)) = best {
+        let limit = err + se_factor * se;
+        let s = points
+            .iter()
+            .find(|p| p.validation_error.is_some_and(|e| e <= limit) && p.fitted_modes.is_some())
+            .map(|p| p.modes);
+        if let Some(s) = s {
+            return Ok((s, ChoiceRule::OneStandardError));
+        }
+    }
+    points
+        .iter()
+        .filter_map(|p| Some((p.criterion?, p.modes)))
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, s)| (s, ChoiceRule::Criterion))
+        .ok_or_else(|| IdentError::Unidentifiable {
+            reason: "no s of the path gave a model with finite one-step predictions".into(),
+        })
+}
+
+/// A seeded PWARX data set for the structure benchmark and tests: `modes` regions of the input
+/// `u(t-1)` (uniform on [-1, 1], so the region shares are exact in expectation), one of share
+/// `smallest` and the others unequal, in a random order; submodels `y(t) = a y(t-1) + b u(t-1)
+/// + c + e` with `|a| <= 0.8`, `|b|` in [0.5, 1.5], `c` in [-1, 1], pairwise at least 0.4 apart
+/// (max norm); Gaussian `e` of standard deviation `noise` times that of the noise-free output.
+/// Regressor `na = 1, nb = 0, nk = 1`. Returns the data (true modes attached).
+pub fn structure_arx_data(
+    modes: usize,
+    smallest: f64,
+    noise: f64,
+    trials: usize,
+    samples: usize,
+    seed: u64,
+) -> Result<Dataset, IdentError> {
+    if modes == 0 || !(smallest > 0.0 && smallest * modes as f64 <= 1.0) {
+        return Err(IdentError::InvalidSetting {
+            name: "smallest",
+            reason: format!("need modes >= 1 and 0 < smallest <= 1 / modes, got {smallest}"),
+        });
+    }
+    if !(noise.is_finite() && noise >= 0.0) || trials == 0 || samples < 2 {
+        return Err(IdentError::InvalidSetting {
+            name: "noise",
+            reason: "need finite noise >= 0, trials >= 1, samples >= 2".into(),
+        });
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    // Shares: one `smallest`, the rest in proportion to U(1, 3) weights.
+    let mut shares = vec![smallest];
+    if modes > 1 {
+        let w: Vec<f64> = (1..modes).map(|_| rng.random_range(1.0..3.0)).collect();
+        let total: f64 = w.iter().sum();
+        shares.extend(w.iter().map(|x| x / total * (1.0 - smallest)));
+    }
+    // Random order of the regions along u.
+    for i in (1..modes).rev() {
+        let j = rng.random_range(0..=i);
+        shares.swap(i, j);
+    }
+    let mut edges = vec![-1.0];
+    for sh in &shares {
+        edges.push(edges.last().copied().unwrap_or(-1.0) + 2.0 * sh);
+    }
+    let mut thetas: Vec<[f64; 3]> = Vec::new();
+    while thetas.len() < modes {
+        let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+        let th = [
+            rng.random_range(-0.8..0.8),
+            sign * rng.random_range(0.5..1.5),
+            rng.random_range(-1.0..1.0),
+        ];
+        let far = thetas.iter().all(|o| {
+            o.iter()
+                .zip(&th)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max)
+                >= 0.4
+        });
+        if far {
+            thetas.push(th);
+        }
+    }
+    let region = |u: f64| edges[1..].iter().position(|&e| u < e).unwrap_or(modes - 1);
+    let simulate = |sigma: f64, stream: u64| {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(stream);
+        (0..trials)
+            .map(|_| {
+                let mut u = Array2::zeros((samples, 1));
+                let mut y = Array2::zeros((samples, 1));
+                let mut m = vec![0usize; samples];
+                u[(0, 0)] = rng.random_range(-1.0..1.0);
+                m[0] = region(0.0);
+                for t in 1..samples {
+                    let i = region(u[(t - 1, 0)]);
+                    let th = thetas[i];
+                    let e: f64 = StandardNormal.sample(&mut rng);
+                    y[(t, 0)] = th[0] * y[(t - 1, 0)] + th[1] * u[(t - 1, 0)] + th[2] + sigma * e;
+                    u[(t, 0)] = rng.random_range(-1.0..1.0);
+                    m[t] = i;
+                }
+                (u, y, m)
+            })
+            .collect::<Vec<_>>()
+    };
+    let pilot = simulate(0.0, 1);
+    let all: Vec<f64> = pilot.iter().flat_map(|t| t.1.iter().copied()).collect();
+    let mean = all.iter().sum::<f64>() / all.len() as f64;
+    let sd = (all.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / all.len() as f64).sqrt();
+    let ts = simulate(noise * sd, 1)
+        .into_iter()
+        .map(|(u, y, m)| Trial::new(u, y, 1.0, Some(m)))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(Dataset::new(ts)?)
+}
