@@ -16,6 +16,7 @@ use pwa_ident::arx::{ArxConfig, identify};
 use pwa_ident::candidates::Sampling;
 use pwa_ident::loss::LossKind;
 use pwa_ident::ss::{SsConfig, identify_ss};
+use pwa_ident::structure::Pipeline;
 
 /// Model form.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -74,9 +75,10 @@ pub struct IdentifyArgs {
     /// The state-space options (boxed: keeps the subcommand enum small).
     #[command(flatten)]
     pub ss: Box<SsArgs>,
-    /// Number of modes (submodels) s, at least 1.
-    #[arg(long)]
-    pub modes: usize,
+    /// Number of modes (submodels) s, at least 1; or `auto[:MAX]`: chosen from data among
+    /// 1..=MAX (default 8) by trial-wise held-out one-step error (see docs/structure.md).
+    #[arg(long, value_name = "S|auto[:MAX]")]
+    pub modes: crate::path::ModesArg,
     /// [io] Nearest neighbours c of each local least-squares candidate [default: 2 (m + 1)].
     #[arg(long, value_name = "C")]
     pub neighbours: Option<usize>,
@@ -123,6 +125,9 @@ pub struct IdentifyArgs {
     /// the refit and partition) [default: none].
     #[arg(long, value_name = "FILE")]
     pub assignment: Option<PathBuf>,
+    /// Set by `pwa path`: `-o` gets the path's table instead of a model.
+    #[arg(skip)]
+    pub table: crate::path::TableOutput,
 }
 
 /// Whether two paths name the same file (existing files compared after resolving links).
@@ -160,7 +165,7 @@ fn data_columns(args: &IdentifyArgs, dt: f64) -> DataColumns {
 }
 
 /// Writes the assignment CSV (see `--assignment`).
-fn write_assignment(
+pub(crate) fn write_assignment(
     path: &Path,
     origin: &[(usize, usize)],
     assignment: &[Option<usize>],
@@ -331,7 +336,7 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<()> {
         args.nb.unwrap_or(0),
         args.nk.unwrap_or(0),
     );
-    let mut config = ArxConfig::new(regressors, args.modes);
+    let mut config = ArxConfig::new(regressors, args.modes.count());
     config.candidates.neighbours = args.neighbours;
     if let Some(count) = args.candidates {
         config.candidates.sampling = Sampling::Random {
@@ -347,6 +352,10 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<()> {
             delta: args.huber_delta.unwrap_or(1.0),
         },
     };
+    if let crate::path::ModesArg::Auto(max) = args.modes {
+        let columns = data_columns(&args, data.dt());
+        return crate::path::identify_auto(&args, &data, Pipeline::Arx(config), max, columns);
+    }
     let (model, report) = identify(&data, &config)?;
     let model = model.with_data(data_columns(&args, data.dt()))?;
     model.save_json(&args.output)?;
@@ -387,7 +396,7 @@ fn run_ss(args: &IdentifyArgs, spec: &CsvSpec) -> anyhow::Result<()> {
         segment: args.ss.segment.unwrap_or(defaults.segment),
         stride: args.ss.stride.unwrap_or(defaults.stride),
         window: args.ss.window,
-        modes: args.modes,
+        modes: args.modes.count(),
         outlier_cost: args.outlier_cost,
         partition_domain: match args.ss.partition_domain.unwrap_or(Domain::StateInput) {
             Domain::StateInput => PartitionDomain::StateInput,
@@ -399,6 +408,14 @@ fn run_ss(args: &IdentifyArgs, spec: &CsvSpec) -> anyhow::Result<()> {
         .validate(args.inputs.len(), args.outputs.len())
         .map_err(name_option)?;
     let data = load_csv(&args.data, spec)?;
+    if let crate::path::ModesArg::Auto(max) = args.modes {
+        let columns = data_columns(args, data.dt());
+        return crate::path::identify_auto(args, &data, Pipeline::Ss(config), max, columns)
+            .map_err(|e| match e.downcast::<IdentError>() {
+                Ok(e) => name_option(e),
+                Err(e) => e,
+            });
+    }
     let (model, report) = identify_ss(&data, &config).map_err(name_option)?;
     let n_modes = model.n_modes();
     PwaModel::StateSpace(model)

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 mod classify;
 mod identify;
+mod path;
 mod predict;
 mod select;
 
@@ -28,6 +29,9 @@ enum Command {
     Classify(classify::ClassifyArgs),
     /// Solve the selection program (k-median LP relaxation) for a loss matrix.
     Select(select::SelectArgs),
+    /// The number of modes from data: certified selection cost, held-out one-step error and
+    /// BIC at every s = 1..=MAX (the options of `identify`; -o gets the table, JSON).
+    Path(path::PathArgs),
 }
 
 fn main() {
@@ -37,6 +41,7 @@ fn main() {
         Command::Predict(args) => predict::run(args),
         Command::Classify(args) => classify::run(args),
         Command::Select(args) => select::run(args),
+        Command::Path(args) => path::run(args),
     };
     if let Err(err) = result {
         // One line: the chain of causes joined, as a user reads it in a terminal or a log.

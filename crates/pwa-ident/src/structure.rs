@@ -338,34 +338,32 @@ pub fn modes_path(
     config.validate()?;
     let var = output_variances(data);
     let max = config.max_modes;
-    // Fits on all the data (the criterion, and the model returned).
+    // Fits on all the data (the criterion, and the model returned). The first checks the
+    // settings and the data (its errors are the caller's) and gives the state-space window.
     let mut full: Vec<Option<(PwaModel, PipelineReport)>> = Vec::with_capacity(max);
     let mut failures: Vec<Vec<String>> = vec![Vec::new(); max];
-    let mut window = 0;
-    for s in 1..=max {
+    let first = pipeline.with_modes(1).identify(data)?;
+    let window = match &first.1 {
+        PipelineReport::Ss(r) => r.window,
+        PipelineReport::Arx(_) => 0,
+    };
+    full.push(Some(first));
+    let loss = pipeline.loss_matrix(data, window)?;
+    let n_candidates = loss.nrows();
+    if max > n_candidates {
+        return Err(IdentError::InvalidSetting {
+            name: "max_modes",
+            reason: format!("{max} modes asked for, but there are only {n_candidates} candidates"),
+        });
+    }
+    for s in 2..=max {
         match pipeline.with_modes(s).identify(data) {
-            Ok((model, report)) => {
-                if let PipelineReport::Ss(r) = &report {
-                    window = r.window;
-                }
-                full.push(Some((model, report)));
-            }
-            // The settings and the data are checked by the first fit: its errors are the
-            // caller's. (s above the number of candidates is checked below, by the path.)
-            Err(e) if s == 1 => return Err(e),
-            Err(IdentError::InvalidSetting { name: "modes", .. }) => {
-                return Err(too_many(max, data, pipeline, window));
-            }
+            Ok(fit) => full.push(Some(fit)),
             Err(e) => {
                 failures[s - 1].push(format!("all data: {e}"));
                 full.push(None);
             }
         }
-    }
-    let loss = pipeline.loss_matrix(data, window)?;
-    let n_candidates = loss.nrows();
-    if max > n_candidates {
-        return Err(too_many_n(max, n_candidates));
     }
     let t0 = Instant::now();
     let sel_path: SelectionPath = selection_path(loss.view(), &pipeline.select_config(), max)?;
@@ -475,21 +473,6 @@ pub fn modes_path(
         model,
         report,
     })
-}
-
-fn too_many_n(max: usize, n: usize) -> IdentError {
-    IdentError::InvalidSetting {
-        name: "max_modes",
-        reason: format!("{max} modes asked for, but there are only {n} candidates"),
-    }
-}
-
-/// The error for a `max_modes` that the pipeline found above its number of candidates.
-fn too_many(max: usize, data: &Dataset, pipeline: &Pipeline, window: usize) -> IdentError {
-    match pipeline.loss_matrix(data, window) {
-        Ok(m) => too_many_n(max, m.nrows()),
-        Err(e) => e,
-    }
 }
 
 /// The suggested `s`: the one-standard-error rule on the validation errors, or (none

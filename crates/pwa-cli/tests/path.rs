@@ -1,0 +1,181 @@
+//! `pwa identify --modes auto[:MAX]` and `pwa path` on the 3-mode PWARX and the 2-mode
+//! state-space fixtures, and their bad inputs.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn fixture(dir: &str, name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../fixtures")
+        .join(dir)
+        .join(name)
+}
+
+fn scratch(test: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("pwa-cli-path-{test}"));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn pwa(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pwa"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// The PWARX fixture's arguments (3 modes, 3 trials of 100).
+fn arx_args<'a>(data: &'a str, out: &'a str, trials: bool) -> Vec<&'a str> {
+    let mut a = vec![
+        "--data",
+        data,
+        "--inputs",
+        "u",
+        "--outputs",
+        "y",
+        "--na",
+        "1",
+        "--nb",
+        "0",
+        "--nk",
+        "1",
+        "-o",
+        out,
+    ];
+    if trials {
+        a.extend(["--trial-column", "trial"]);
+    }
+    a
+}
+
+#[test]
+fn identify_auto_chooses_three_on_the_three_mode_fixture() {
+    let dir = scratch("auto3");
+    let data = fixture("pwarx", "pwarx_1d.csv");
+    let (model, report) = (dir.join("model.json"), dir.join("report.json"));
+    let mut args = vec!["identify"];
+    args.extend(arx_args(
+        data.to_str().unwrap(),
+        model.to_str().unwrap(),
+        true,
+    ));
+    args.extend(["--modes", "auto:4", "--report", report.to_str().unwrap()]);
+    let out = pwa(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stderr(&out).contains("chose s = 3"), "{}", stderr(&out));
+    let m = pwa_core::PwaModel::load_json(&model).unwrap();
+    assert_eq!(m.n_modes(), 3);
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["modes_path"]["chosen"], 3);
+    assert_eq!(r["modes_path"]["rule"], "one-standard-error");
+    assert_eq!(r["modes_path"]["points"].as_array().unwrap().len(), 4);
+    assert_eq!(r["report"]["Arx"]["counts"].as_array().unwrap().len(), 3);
+}
+
+#[test]
+fn path_table_on_the_two_mode_state_space_fixture() {
+    let dir = scratch("ss2");
+    let data = fixture("ss", "two_mode.csv");
+    let table = dir.join("path.json");
+    let out = pwa(&[
+        "path",
+        "--data",
+        data.to_str().unwrap(),
+        "--inputs",
+        "u",
+        "--outputs",
+        "y1,y2",
+        "--trial-column",
+        "trial",
+        "--form",
+        "ss",
+        "--order",
+        "2",
+        "--segment",
+        "15",
+        "--stride",
+        "3",
+        "--modes",
+        "3",
+        "-o",
+        table.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&table).unwrap()).unwrap();
+    assert_eq!(t["chosen"], 2, "{t:#}");
+    let points = t["points"].as_array().unwrap();
+    assert_eq!(points.len(), 3);
+    let mut last = f64::INFINITY;
+    for p in points {
+        let (cost, bound) = (p["cost"].as_f64().unwrap(), p["bound"].as_f64().unwrap());
+        assert!(bound <= cost && cost <= last, "{p:#}");
+        last = cost;
+        assert!(p["validation_error"].as_f64().is_some());
+        assert!(p["criterion"].as_f64().is_some());
+    }
+    // s = 1 is reached for the largest prices: the range's upper end is unbounded (null).
+    assert!(points[0]["lambda_range"][1].is_null());
+    // No model written by `pwa path`: the table is the only output.
+    assert!(pwa_core::PwaModel::load_json(&table).is_err());
+}
+
+#[test]
+fn bad_modes_are_named() {
+    let dir = scratch("bad");
+    let data = fixture("pwarx", "pwarx_1d.csv");
+    let model = dir.join("model.json");
+    let (d, m) = (data.to_str().unwrap(), model.to_str().unwrap());
+    for (modes, needle) in [
+        ("auto:0", "MAX of auto:MAX must be at least 1, got 0"),
+        ("auto:x", "MAX of auto:MAX must be a whole number"),
+        ("two", "the number of modes must be a whole number"),
+        ("automatic", "expected `auto` or `auto:MAX`"),
+    ] {
+        let mut args = vec!["identify"];
+        args.extend(arx_args(d, m, true));
+        args.extend(["--modes", modes]);
+        let out = pwa(&args);
+        assert_eq!(out.status.code(), Some(2), "{modes}: {}", stderr(&out));
+        assert!(stderr(&out).contains(needle), "{modes}: {}", stderr(&out));
+    }
+    // MAX above the number of candidates (3 random centres).
+    let mut args = vec!["identify"];
+    args.extend(arx_args(d, m, true));
+    args.extend(["--candidates", "3", "--modes", "auto:5"]);
+    let out = pwa(&args);
+    assert_eq!(out.status.code(), Some(2));
+    let err = stderr(&out);
+    assert!(err.starts_with("pwa: error: --modes auto:MAX"), "{err}");
+    assert!(
+        err.contains("5 modes asked for, but there are only 3 candidates"),
+        "{err}"
+    );
+    assert!(!model.exists(), "no model written on an error");
+}
+
+#[test]
+fn one_trial_falls_back_to_the_criterion_with_a_warning() {
+    let dir = scratch("one");
+    let data = fixture("pwarx", "pwarx_1d.csv");
+    let model = dir.join("model.json");
+    let mut args = vec!["identify"];
+    // No --trial-column: the file is one trial.
+    args.extend(arx_args(
+        data.to_str().unwrap(),
+        model.to_str().unwrap(),
+        false,
+    ));
+    args.extend(["--modes", "auto:3"]);
+    let out = pwa(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(err.contains("pwa: warning: one trial"), "{err}");
+    assert!(err.contains("least BIC: one trial"), "{err}");
+    assert!(pwa_core::PwaModel::load_json(&model).is_ok());
+}
