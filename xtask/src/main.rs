@@ -3,6 +3,7 @@
 //! - `reproduce [--quick]`: the paper's Section 4, end to end, into `target/reproduce/`.
 //! - `bench-select`, `bench-sim`, `bench-adjoint`: side-by-side benchmarks that print ratios.
 //! - `bench-ident`: identification scored on generated test splits, worst case over seeds.
+//! - `bench-structure`: how often the path over the number of modes chooses the true s.
 
 use clap::{Parser, Subcommand};
 
@@ -10,6 +11,7 @@ mod bench_adjoint;
 mod bench_ident;
 mod bench_select;
 mod bench_sim;
+mod bench_structure;
 mod pmedian;
 mod reproduce;
 
@@ -32,6 +34,8 @@ enum Task {
     BenchAdjoint(bench_adjoint::Args),
     /// Score identification on generated data it was not fitted on (test splits, 5 seeds).
     BenchIdent(bench_ident::Args),
+    /// How often the path over the number of modes chooses the true s, and its time.
+    BenchStructure(bench_structure::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -41,5 +45,6 @@ fn main() -> anyhow::Result<()> {
         Task::BenchSim(a) => bench_sim::run(a),
         Task::BenchAdjoint(a) => bench_adjoint::run(a),
         Task::BenchIdent(a) => bench_ident::run(a),
+        Task::BenchStructure(a) => bench_structure::run(a),
     }
 }

@@ -1,0 +1,121 @@
+//! `cargo xtask bench-structure`: how often the path over the number of modes
+//! ([`pwa_ident::structure::modes_path`]) chooses the true `s`, on seeded PWARX sets with true
+//! `s` in {2, ..., 6}, regions of unequal size (the smallest 5% of the data by default) and
+//! noise 1% and 5%; and the time of the whole path against one fit at the true `s`, measured
+//! side by side on each set.
+
+use std::io::Write as _;
+use std::time::Instant;
+
+use pwa_core::RegressorSpec;
+use pwa_ident::arx::{ArxConfig, identify};
+use pwa_ident::structure::{ChoiceRule, Pipeline, StructureConfig, modes_path, structure_arx_data};
+
+/// Arguments of `bench-structure`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// True numbers of modes.
+    #[arg(long, value_delimiter = ',', default_value = "2,3,4,5,6")]
+    modes: Vec<usize>,
+    /// Noise levels (standard deviation as a fraction of the noise-free output's).
+    #[arg(long, value_delimiter = ',', default_value = "0.01,0.05")]
+    noise: Vec<f64>,
+    /// Seeds per (s, noise): 0..SEEDS.
+    #[arg(long, default_value_t = 2)]
+    seeds: u64,
+    /// Share of the smallest mode.
+    #[arg(long, default_value_t = 0.05)]
+    smallest: f64,
+    /// Trials per set.
+    #[arg(long, default_value_t = 5)]
+    trials: usize,
+    /// Samples per trial.
+    #[arg(long, default_value_t = 120)]
+    samples: usize,
+    /// Largest s of the path.
+    #[arg(long, default_value_t = 8)]
+    max_modes: usize,
+    /// Folds of the validation.
+    #[arg(long, default_value_t = 5)]
+    folds: usize,
+}
+
+/// Runs the benchmark and prints one line per set and a summary per noise level.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let cfg = StructureConfig {
+        max_modes: args.max_modes,
+        folds: args.folds,
+        ..StructureConfig::default()
+    };
+    let spec = RegressorSpec::new(1, 0, 1);
+    println!(
+        "bench-structure: PWARX, {} trials x {} samples, smallest mode {:.0}%, path s = 1..={}, \
+         {} folds",
+        args.trials,
+        args.samples,
+        100.0 * args.smallest,
+        args.max_modes,
+        args.folds
+    );
+    println!("true  noise  seed  chosen  bic  rule        path s   fit s   ratio");
+    // Per noise level: (sets, chosen right, BIC right, ratios).
+    let mut summary: Vec<(f64, usize, usize, usize, Vec<f64>)> = args
+        .noise
+        .iter()
+        .map(|&n| (n, 0, 0, 0, Vec::new()))
+        .collect();
+    for &s_true in &args.modes {
+        for (ni, &noise) in args.noise.iter().enumerate() {
+            for seed in 0..args.seeds {
+                let set_seed = 1000 * s_true as u64 + 100 * ni as u64 + seed;
+                let data = structure_arx_data(
+                    s_true,
+                    args.smallest,
+                    noise,
+                    args.trials,
+                    args.samples,
+                    set_seed,
+                )?;
+                let t0 = Instant::now();
+                identify(&data, &ArxConfig::new(spec, s_true))?;
+                let fit = t0.elapsed().as_secs_f64();
+                let out = modes_path(&data, &Pipeline::Arx(ArxConfig::new(spec, 1)), &cfg)?;
+                let path = out.path.seconds;
+                let bic = out
+                    .path
+                    .points
+                    .iter()
+                    .filter_map(|p| Some((p.criterion?, p.modes)))
+                    .min_by(|a, b| a.0.total_cmp(&b.0))
+                    .map_or(0, |b| b.1);
+                let rule = match out.path.rule {
+                    ChoiceRule::OneStandardError => "one-se",
+                    ChoiceRule::Criterion => "criterion",
+                };
+                println!(
+                    "{s_true:>4}  {noise:>5.2}  {set_seed:>4}  {:>6}  {bic:>3}  {rule:<10}  \
+                     {path:>6.1}  {fit:>6.2}  {:>6.1}",
+                    out.path.chosen,
+                    path / fit
+                );
+                std::io::stdout().flush()?;
+                let e = &mut summary[ni];
+                e.1 += 1;
+                e.2 += usize::from(out.path.chosen == s_true);
+                e.3 += usize::from(bic == s_true);
+                e.4.push(path / fit);
+            }
+        }
+    }
+    for (noise, sets, right, bic, ratios) in &mut summary {
+        ratios.sort_by(f64::total_cmp);
+        let median = ratios.get(ratios.len() / 2).copied().unwrap_or(f64::NAN);
+        println!(
+            "noise {noise:.2}: true s chosen in {right}/{sets} sets ({:.0}%), by BIC alone \
+             {bic}/{sets}; path / one fit at the true s: median {median:.1}x, worst {:.1}x",
+            100.0 * *right as f64 / *sets as f64,
+            ratios.last().copied().unwrap_or(f64::NAN)
+        );
+    }
+    Ok(())
+}
