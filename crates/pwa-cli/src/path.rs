@@ -65,6 +65,8 @@ impl FromStr for ModesArg {
 pub struct TableOutput {
     /// Write the path's table (JSON) to `-o` instead of the model.
     pub table: bool,
+    /// Also draw cost and validation error against `s` (PNG) here.
+    pub plot: Option<std::path::PathBuf>,
 }
 
 /// Arguments of `pwa path`: those of `pwa identify` (`--modes auto[:MAX]` or a number, read as
@@ -73,6 +75,9 @@ pub struct TableOutput {
 pub struct PathArgs {
     #[command(flatten)]
     pub identify: crate::identify::IdentifyArgs,
+    /// Also draw the certified cost and the held-out error against s (PNG) [default: none].
+    #[arg(long, value_name = "FILE.png")]
+    pub plot: Option<std::path::PathBuf>,
 }
 
 /// Runs `pwa path`: `pwa identify` with `--modes auto:MAX`, writing the table to `-o`.
@@ -84,7 +89,13 @@ pub fn run(args: PathArgs) -> anyhow::Result<()> {
     if id.assignment.is_some() {
         bail!("--assignment: `pwa path` writes no model; use `pwa identify --modes auto`");
     }
-    id.table = TableOutput { table: true };
+    if let Some(p) = &args.plot {
+        crate::identify::check_outputs(&id.data, &[("--plot", Some(p.as_path()))])?;
+    }
+    id.table = TableOutput {
+        table: true,
+        plot: args.plot,
+    };
     crate::identify::run(id)
 }
 
@@ -118,6 +129,9 @@ pub fn identify_auto(
     }
     if args.table.table {
         write_json(&args.output, &path)?;
+        if let Some(p) = &args.table.plot {
+            draw(&path, p).with_context(|| format!("drawing {}", p.display()))?;
+        }
     } else {
         model.with_data(columns)?.save_json(&args.output)?;
     }
@@ -188,4 +202,106 @@ fn print_table(path: &ModesPath) -> String {
         );
     }
     out
+}
+
+/// Two panels against `s`: the certified cost with its bound, and the held-out error with one
+/// standard error; the chosen `s` marked. Logarithmic axes (costs span decades).
+fn draw(path: &ModesPath, file: &Path) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    plotters::style::register_font(
+        "sans-serif",
+        FontStyle::Normal,
+        dejavu::sans::regular(),
+    )
+    .map_err(|_| anyhow::anyhow!("could not register the DejaVu Sans font"))?;
+    let root = BitMapBackend::new(file, (1200, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (left, right) = root.split_horizontally(600);
+    let smax = path.points.len() as f64 + 0.5;
+    let positive = |v: f64| v.is_finite() && v > 0.0;
+    let range = |vals: Vec<f64>| {
+        let lo = vals.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = vals.iter().copied().fold(0.0, f64::max);
+        if lo.is_finite() && hi > 0.0 {
+            (lo / 2.0, hi * 2.0)
+        } else {
+            (1e-12, 1.0)
+        }
+    };
+    let costs: Vec<(f64, f64, f64)> = path
+        .points
+        .iter()
+        .map(|p| (p.modes as f64, p.cost, p.bound))
+        .collect();
+    let (c0, c1) = range(
+        costs
+            .iter()
+            .flat_map(|c| [c.1, c.2])
+            .filter(|&v| positive(v))
+            .collect(),
+    );
+    let mut ch = ChartBuilder::on(&left)
+        .caption("Certified selection cost C(s)", ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.5..smax, (c0..c1).log_scale())?;
+    ch.configure_mesh()
+        .x_desc("s (modes)")
+        .y_desc("cost")
+        .label_style(("sans-serif", 14))
+        .draw()?;
+    ch.draw_series(LineSeries::new(
+        costs.iter().filter(|c| positive(c.1)).map(|c| (c.0, c.1)),
+        BLUE.stroke_width(2),
+    ))?
+    .label("integer cost")
+    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
+    ch.draw_series(
+        costs
+            .iter()
+            .filter(|c| positive(c.2))
+            .map(|c| Cross::new((c.0, c.2), 5, RED.stroke_width(1))),
+    )?
+    .label("proved bound")
+    .legend(|(x, y)| Cross::new((x, y), 5, RED));
+    ch.configure_series_labels().border_style(BLACK).draw()?;
+    let errs: Vec<(f64, f64, f64)> = path
+        .points
+        .iter()
+        .filter_map(|p| Some((p.modes as f64, p.validation_error?, p.validation_se?)))
+        .filter(|e| positive(e.1))
+        .collect();
+    let (e0, e1) = range(errs.iter().flat_map(|e| [e.1, e.1 + e.2]).collect());
+    let title = if errs.is_empty() {
+        "Held-out error (none: one trial)"
+    } else {
+        "Held-out one-step error (normalized MSE)"
+    };
+    let mut ch = ChartBuilder::on(&right)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.5..smax, (e0..e1).log_scale())?;
+    ch.configure_mesh()
+        .x_desc("s (modes)")
+        .y_desc("error")
+        .label_style(("sans-serif", 14))
+        .draw()?;
+    ch.draw_series(LineSeries::new(
+        errs.iter().map(|e| (e.0, e.1)),
+        BLUE.stroke_width(2),
+    ))?;
+    ch.draw_series(errs.iter().map(|e| {
+        let lo = (e.1 - e.2).max(e0);
+        PathElement::new(vec![(e.0, lo), (e.0, e.1 + e.2)], BLACK)
+    }))?;
+    ch.draw_series(
+        errs.iter()
+            .filter(|e| e.0 as usize == path.chosen)
+            .map(|e| Circle::new((e.0, e.1), 7, GREEN.stroke_width(3))),
+    )?;
+    root.present()?;
+    Ok(())
 }
