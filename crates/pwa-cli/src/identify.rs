@@ -21,6 +21,7 @@ use pwa_ident::arx::{ArxConfig, identify};
 use pwa_ident::candidates::Sampling;
 use pwa_ident::loss::LossKind;
 use pwa_ident::ss::{SsConfig, identify_ss};
+use pwa_ident::structure::Pipeline;
 
 /// Model form.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -79,9 +80,10 @@ pub struct IdentifyArgs {
     /// The state-space options (boxed: keeps the subcommand enum small).
     #[command(flatten)]
     pub ss: Box<SsArgs>,
-    /// Number of modes (submodels) s, at least 1.
-    #[arg(long)]
-    pub modes: usize,
+    /// Number of modes (submodels) s, at least 1; or `auto[:MAX]`: chosen from data among
+    /// 1..=MAX (default 8) by trial-wise held-out one-step error (see docs/structure.md).
+    #[arg(long, value_name = "S|auto[:MAX]")]
+    pub modes: crate::path::ModesArg,
     /// [io] Nearest neighbours c of each local least-squares candidate [default: 2 (m + 1)].
     #[arg(long, value_name = "C")]
     pub neighbours: Option<usize>,
@@ -131,6 +133,9 @@ pub struct IdentifyArgs {
     /// the refit and partition) [default: none].
     #[arg(long, value_name = "FILE")]
     pub assignment: Option<PathBuf>,
+    /// Set by `pwa path`: `-o` gets the path's table instead of a model.
+    #[arg(skip)]
+    pub table: crate::path::TableOutput,
 }
 
 /// The limits of the selection's branch-and-bound, shared by `pwa identify` and `pwa select`.
@@ -184,7 +189,7 @@ fn data_columns(args: &IdentifyArgs, dt: f64) -> DataColumns {
 }
 
 /// The assignment CSV (see `--assignment`).
-fn assignment_csv(
+pub(crate) fn assignment_csv(
     origin: &[(usize, usize)],
     assignment: &[Option<usize>],
     loss: &[f64],
@@ -423,7 +428,7 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<usize> {
         args.nb.unwrap_or(0),
         args.nk.unwrap_or(0),
     );
-    let mut config = ArxConfig::new(regressors, args.modes);
+    let mut config = ArxConfig::new(regressors, args.modes.count());
     config.candidates.neighbours = args.neighbours;
     if let Some(count) = args.candidates {
         config.candidates.sampling = Sampling::Random {
@@ -443,6 +448,14 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<usize> {
     config.validate().map_err(|e| name_option(e, &args))?;
     let data = load_csv(&args.data, &spec)?;
     check_data(&data, &args, &args.data)?;
+    if let crate::path::ModesArg::Auto(max) = args.modes {
+        let columns = data_columns(&args, data.dt());
+        return crate::path::identify_auto(&args, &data, Pipeline::Arx(config), max, columns)
+            .map_err(|e| match e.downcast::<IdentError>() {
+                Ok(e) => name_option(e, &args),
+                Err(e) => e,
+            });
+    }
     let (model, report) = identify(&data, &config).map_err(|e| name_option(e, &args))?;
     let model = model.with_data(data_columns(&args, data.dt()))?;
     let assignment = match &args.assignment {
@@ -478,6 +491,7 @@ fn outputs(args: &IdentifyArgs) -> Vec<output::Named<'_>> {
     let mut out = vec![("-o", args.output.as_path())];
     out.extend(args.report.as_deref().map(|p| ("--report", p)));
     out.extend(args.assignment.as_deref().map(|p| ("--assignment", p)));
+    out.extend(args.table.plot.as_deref().map(|p| ("--plot", p)));
     out
 }
 
@@ -513,7 +527,7 @@ fn run_ss(args: &IdentifyArgs, spec: &CsvSpec) -> anyhow::Result<usize> {
         segment: args.ss.segment.unwrap_or(defaults.segment),
         stride: args.ss.stride.unwrap_or(defaults.stride),
         window: args.ss.window,
-        modes: args.modes,
+        modes: args.modes.count(),
         outlier_cost: args.outlier_cost,
         integer_time_limit: select.integer_time_limit,
         max_nodes: select.max_nodes,
@@ -528,6 +542,14 @@ fn run_ss(args: &IdentifyArgs, spec: &CsvSpec) -> anyhow::Result<usize> {
         .map_err(|e| name_option(e, args))?;
     let data = load_csv(&args.data, spec)?;
     check_data(&data, args, &args.data)?;
+    if let crate::path::ModesArg::Auto(max) = args.modes {
+        let columns = data_columns(args, data.dt());
+        return crate::path::identify_auto(args, &data, Pipeline::Ss(config), max, columns)
+            .map_err(|e| match e.downcast::<IdentError>() {
+                Ok(e) => name_option(e, args),
+                Err(e) => e,
+            });
+    }
     let (model, report) = identify_ss(&data, &config).map_err(|e| name_option(e, args))?;
     let n_modes = model.n_modes();
     let model = PwaModel::StateSpace(model).with_data(data_columns(args, data.dt()))?;

@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 mod classify;
 mod identify;
 mod output;
+mod path;
 mod predict;
 mod select;
 
@@ -41,6 +42,9 @@ enum Command {
     Classify(classify::ClassifyArgs),
     /// Solve the selection program (k-median LP relaxation) for a loss matrix.
     Select(select::SelectArgs),
+    /// The number of modes from data: certified selection cost, held-out one-step error and
+    /// BIC at every s = 1..=MAX (the options of `identify`; -o gets the table, JSON).
+    Path(path::PathArgs),
 }
 
 /// Prints warnings to stderr, one line each (`pwa: warning: ...`), and returns how many.
@@ -60,6 +64,7 @@ fn main() {
         Command::Predict(args) => predict::run(args),
         Command::Classify(args) => classify::run(args),
         Command::Select(args) => select::run(args),
+        Command::Path(args) => path::run(args),
     };
     match result {
         Err(err) => {
