@@ -44,7 +44,7 @@ enum Command {
     Select(select::SelectArgs),
     /// The number of modes from data: certified selection cost, held-out one-step error and
     /// BIC at every s = 1..=MAX (the options of `identify`; -o gets the table, JSON).
-    Path(path::PathArgs),
+    Path(Box<path::PathArgs>),
 }
 
 /// Prints warnings to stderr, one line each (`pwa: warning: ...`), and returns how many.
@@ -64,7 +64,7 @@ fn main() {
         Command::Predict(args) => predict::run(args),
         Command::Classify(args) => classify::run(args),
         Command::Select(args) => select::run(args),
-        Command::Path(args) => path::run(args),
+        Command::Path(args) => path::run(*args),
     };
     match result {
         Err(err) => {
