@@ -126,7 +126,7 @@ pub fn identify_auto(
     } = modes_path(data, &pipeline, &config).map_err(|e| match e {
         IdentError::InvalidSetting {
             name: "max_modes", ..
-        } => anyhow::Error::new(e).context("--modes auto:MAX"),
+        } => anyhow::anyhow!("--modes auto:MAX: {e}"),
         e => e.into(),
     })?;
     let table = print_table(&path);

@@ -82,8 +82,12 @@ fn path_table_on_the_two_mode_state_space_fixture() {
     let dir = scratch("ss2");
     let data = fixture("ss", "two_mode.csv");
     let table = dir.join("path.json");
+    let plot = dir.join("path.png");
+    let _ = std::fs::remove_file(&plot);
     let out = pwa(&[
         "path",
+        "--plot",
+        plot.to_str().unwrap(),
         "--data",
         data.to_str().unwrap(),
         "--inputs",
@@ -121,8 +125,60 @@ fn path_table_on_the_two_mode_state_space_fixture() {
     }
     // s = 1 is reached for the largest prices: the range's upper end is unbounded (null).
     assert!(points[0]["lambda_range"][1].is_null());
-    // No model written by `pwa path`: the table is the only output.
+    // No model written by `pwa path`: the table is the only output besides the plot.
     assert!(pwa_core::PwaModel::load_json(&table).is_err());
+    // The plot is a PNG of 1200 x 500 pixels (signature and IHDR chunk), and no temporary
+    // file is left beside it.
+    let png = std::fs::read(&plot).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    assert_eq!(&png[12..16], b"IHDR");
+    let be = |b: &[u8]| u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
+    assert_eq!((be(&png[16..20]), be(&png[20..24])), (1200, 500));
+    let left: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
+#[test]
+fn bad_plot_paths_are_refused_before_any_work() {
+    let dir = scratch("badplot");
+    let data = fixture("pwarx", "pwarx_1d.csv");
+    let table = dir.join("path.json");
+    let (d, t) = (data.to_str().unwrap(), table.to_str().unwrap());
+    let before = std::fs::read(&data).unwrap();
+    let txt = dir.join("plot.txt");
+    // A link to the data file, named *.png, and an -o named *.png given as the plot too.
+    let link = dir.join("data.png");
+    let _ = std::fs::remove_file(&link);
+    std::os::unix::fs::symlink(&data, &link).unwrap();
+    let table_png = dir.join("table.png");
+    for (plot, table, needle) in [
+        (link.to_str().unwrap(), t, "is the file given with --data"),
+        (
+            table_png.to_str().unwrap(),
+            table_png.to_str().unwrap(),
+            "is also given with -o",
+        ),
+        (txt.to_str().unwrap(), t, "the plot is a PNG file"),
+    ] {
+        let table = std::path::Path::new(table);
+        let _ = std::fs::remove_file(table);
+        let mut args = vec!["path", "--plot", plot];
+        args.extend(arx_args(d, table.to_str().unwrap(), true));
+        args.extend(["--modes", "3"]);
+        let out = pwa(&args);
+        assert_eq!(out.status.code(), Some(2), "{plot}: {}", stderr(&out));
+        assert!(stderr(&out).contains(needle), "{plot}: {}", stderr(&out));
+        assert!(!table.exists(), "{plot}: no table written on an error");
+    }
+    assert_eq!(
+        std::fs::read(&data).unwrap(),
+        before,
+        "the data file is intact"
+    );
 }
 
 #[test]
