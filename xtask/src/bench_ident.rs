@@ -4,7 +4,8 @@
 //! Section 4 with restitution, damping ratio, mass and noise varied (`hopper_model::generate`),
 //! generic 2- and 3-mode state-space systems measured in full (q = n) or through one output
 //! (q < n) with oblique switches and D differing by mode (`pwa_ident::synth::ss_data`), and
-//! 3-mode PWARX sets, clean and with 5 % gross outliers (`pwa_ident::synth::arx_data`).
+//! 3-mode PWARX sets, clean and with 5 % gross outliers (`pwa_ident::synth::arx_data`), and the
+//! three-region, two-submodel set of `pwa_ident::synth::shared_submodel_set` fitted with s = 2.
 //!
 //! Per set and seed: misclassification of the assignment (eq. 9, training split) and of the
 //! learned partition on the test split (modes of the test samples from the partition applied
@@ -84,6 +85,11 @@ enum Family {
     },
     Ss(SsSpec),
     Arx(ArxSpec),
+    /// `pwa_ident::synth::shared_submodel_set`: three regions, two distinct submodels, fitted
+    /// with s = 2 (4 trials of 150 samples, this noise).
+    Shared {
+        noise: f64,
+    },
 }
 
 #[derive(Clone, Debug)]
@@ -140,6 +146,10 @@ fn cases(quick: bool) -> Vec<Case> {
     v.push(Case {
         name: "arx-sectors".into(),
         family: Family::Arx(ArxSpec::default()),
+    });
+    v.push(Case {
+        name: "arx-shared".into(),
+        family: Family::Shared { noise: 0.05 },
     });
     v.push(Case {
         name: "arx-outliers".into(),
@@ -593,11 +603,20 @@ fn arx_scores(
 }
 
 fn run_arx(case: &Case, seed: u64, overlay_json: &Option<String>) -> anyhow::Result<Row> {
-    let Family::Arx(spec) = &case.family else {
-        unreachable!()
+    let (spec, set, mut base) = match &case.family {
+        Family::Arx(spec) => (
+            spec.clone(),
+            arx_data(spec, seed)?,
+            ArxConfig::new(pwa_core::RegressorSpec::new(1, 0, 1), 3),
+        ),
+        Family::Shared { noise } => (
+            ArxSpec::default(),
+            pwa_ident::synth::shared_submodel_set(4, 150, *noise, seed)?,
+            ArxConfig::new(pwa_core::RegressorSpec::new(0, 0, 0), 2),
+        ),
+        _ => unreachable!(),
     };
-    let set = arx_data(spec, seed)?;
-    let mut base = ArxConfig::new(pwa_core::RegressorSpec::new(1, 0, 1), 3);
+    let spec = &spec;
     if spec.outlier_fraction > 0.0 {
         // rho = (6 sigma)^2, as the fixture tests (docs/pwarx.md).
         base.select.outlier_cost = Some((6.0 * set.noise_std).powi(2));
@@ -759,7 +778,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 Family::Ss(_) => {
                     run_generic(case, seed, &args.ss_config, &args.dump, args.class_window)
                 }
-                Family::Arx(_) => run_arx(case, seed, &args.arx_config),
+                Family::Arx(_) | Family::Shared { .. } => run_arx(case, seed, &args.arx_config),
             }
             .with_context(|| format!("case {}, seed {seed}", case.name))?;
             if args.per_seed {

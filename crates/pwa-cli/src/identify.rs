@@ -94,6 +94,10 @@ pub struct IdentifyArgs {
     /// [io] Seed of the random candidate subset [default: 0].
     #[arg(long, value_name = "SEED")]
     pub seed: Option<u64>,
+    /// [io] Regions that share a submodel: at most this many times, split a mode that no
+    /// convex region holds into two convex pieces (0 = off; docs/pwarx.md) [default: 2].
+    #[arg(long, value_name = "N")]
+    pub region_splits: Option<usize>,
     /// Outlier cost rho, in loss units (with --form ss: of the per-output normalized loss):
     /// observations no submodel explains below it are outliers [default: none].
     #[arg(long, value_name = "RHO", allow_negative_numbers = true)]
@@ -288,6 +292,7 @@ fn misplaced(args: &IdentifyArgs) -> Vec<&'static str> {
             given(args.seed.is_some(), "--seed"),
             given(args.loss.is_some(), "--loss"),
             given(args.huber_delta.is_some(), "--huber-delta"),
+            given(args.region_splits.is_some(), "--region-splits"),
         ],
         Form::Io => [
             given(args.ss.order.is_some(), "--order"),
@@ -295,6 +300,7 @@ fn misplaced(args: &IdentifyArgs) -> Vec<&'static str> {
             given(args.ss.stride.is_some(), "--stride"),
             given(args.ss.window.is_some(), "--window"),
             given(args.ss.partition_domain.is_some(), "--partition-domain"),
+            None,
             None,
             None,
             None,
@@ -430,6 +436,9 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<usize> {
     );
     let mut config = ArxConfig::new(regressors, args.modes.count());
     config.candidates.neighbours = args.neighbours;
+    if let Some(n) = args.region_splits {
+        config.max_region_splits = n;
+    }
     if let Some(count) = args.candidates {
         config.candidates.sampling = Sampling::Random {
             count,

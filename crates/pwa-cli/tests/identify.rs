@@ -171,3 +171,66 @@ fn help_documents_the_defaults() {
         assert!(help.contains(needle), "{needle:?} missing from --help");
     }
 }
+
+/// `--region-splits`: on data where one submodel holds two regions that no convex region holds
+/// together (`pwa_ident::synth::shared_submodel_data`), `--modes 2` gives a model of three
+/// regions (two submodels equal up to their refits) by default and two with `--region-splits
+/// 0`; the option is refused with `--form ss`.
+#[test]
+fn region_splits_give_convex_regions_to_a_shared_submodel() {
+    let dir = scratch("region-splits");
+    let data = dir.join("three_pieces.csv");
+    let set = pwa_ident::synth::shared_submodel_data(2, 150, 0.05, 0).unwrap();
+    let mut csv = String::from("trial,u,y,mode\n");
+    for (k, tr) in set.trials().iter().enumerate() {
+        for t in 0..tr.len() {
+            csv.push_str(&format!(
+                "{k},{},{},{}\n",
+                tr.u()[[t, 0]],
+                tr.y()[[t, 0]],
+                tr.modes().unwrap()[t]
+            ));
+        }
+    }
+    std::fs::write(&data, csv).unwrap();
+    let model = dir.join("model.json");
+    let run = |extra: &[&str]| {
+        identify(
+            &data,
+            &model,
+            &[
+                &[
+                    "--inputs",
+                    "u",
+                    "--outputs",
+                    "y",
+                    "--na",
+                    "0",
+                    "--nb",
+                    "0",
+                    "--nk",
+                    "0",
+                    "--modes",
+                    "2",
+                ][..],
+                extra,
+            ]
+            .concat(),
+        )
+    };
+    for (extra, regions) in [(&[][..], 3), (&["--region-splits", "0"][..], 2)] {
+        let out = run(extra);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let m = pwa_core::PwaModel::load_json(&model).unwrap();
+        assert_eq!(m.n_modes(), regions, "{extra:?}");
+    }
+    let out = run(&["--form", "ss", "--order", "1", "--region-splits", "1"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--region-splits"), "{err}");
+    assert!(err.contains("only appl"), "{err}");
+}

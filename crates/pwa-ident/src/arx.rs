@@ -76,6 +76,14 @@ pub struct ArxConfig {
     /// The weight gamma of the partition penalty in the refinement's relabelling (default 10;
     /// > 0).
     pub refinement_gamma: f64,
+    /// Regions that share a submodel (default 2; 0 = off): before the partition, up to this many
+    /// times, a mode whose observations the fitted partition misclassifies on more than 10 % is
+    /// split into two convex pieces (2-means of its regressors), each with its own region and a
+    /// copy of the submodel refitted on it, when that at least halves the partition's training
+    /// misclassification. The model then has more regions (and submodels) than the `s` selected;
+    /// [`ArxReport::region_parent`] says which selected submodel each came from. See
+    /// `docs/pwarx.md`.
+    pub max_region_splits: usize,
     /// Largest `N * T` for which the loss matrix is stored densely (default 25 000 000, i.e.
     /// 200 MB); above it the selection runs matrix-free through
     /// [`crate::loss::CandidateLosses`] (rows recomputed on demand, same values).
@@ -98,6 +106,7 @@ impl Default for ArxConfig {
             refinement_patience: 3,
             refinement_iterations: 30,
             refinement_gamma: 10.0,
+            max_region_splits: 2,
             dense_loss_limit: 25_000_000,
         }
     }
@@ -186,10 +195,15 @@ pub struct ArxReport {
     pub n_candidates: usize,
     /// Neighbour count `c` used.
     pub neighbours: usize,
-    /// Observation index of the centre of each selected candidate, per mode.
+    /// Observation index of the centre of each mode's selected candidate (a split region's is
+    /// its parent's).
     pub selected_centres: Vec<usize>,
+    /// For each final mode, the mode of [`ArxReport::assignment`] (the selected submodel) it
+    /// comes from: the identity unless a mode was split into convex pieces
+    /// ([`ArxConfig::max_region_splits`]); then the extra modes come last.
+    pub region_parent: Vec<usize>,
     /// Mode of each regressor row by the selection (eq. 9; `None` = outlier), after dropping
-    /// selected candidates that explain no observation.
+    /// selected candidates that explain no observation (numbered before any region split).
     pub assignment: Vec<Option<usize>>,
     /// Final mode of each regressor row (`None` = outlier): the partition's region when
     /// [`ArxConfig::relabel_by_partition`] is set, else [`ArxReport::assignment`]. The refit uses
@@ -271,7 +285,7 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
         .iter()
         .map(|a| a.and_then(|i| remap[i]))
         .collect();
-    let s = keep.len();
+    let mut s = keep.len();
     let outliers = selection.outliers();
     if s == 0 {
         return Err(IdentError::InvalidSetting {
@@ -301,9 +315,38 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
                 .to_owned()
         })
         .collect();
-    let mut result = None;
+    // Modes that no convex region holds: split into convex pieces (crate::split).
+    let mut parent: Vec<usize> = (0..s).collect();
+    if s > 1 && config.max_region_splits > 0 {
+        let t0 = Instant::now();
+        let rows: Vec<usize> = (0..t).filter(|&i| labels_now[i].is_some()).collect();
+        let labels: Vec<usize> = rows.iter().map(|&i| labels_now[i].unwrap_or(0)).collect();
+        let x = reg.matrix.select(ndarray::Axis(0), &rows);
+        if let Some(split) = crate::split::split_regions(
+            x.view(),
+            &labels,
+            s,
+            &config.svm,
+            config.max_region_splits,
+            2 * (m + 1),
+        )? {
+            for (&i, &l) in rows.iter().zip(&split.labels) {
+                labels_now[i] = Some(l);
+            }
+            for j in s..split.parent.len() {
+                thetas.push(thetas[split.parent[j]].clone());
+            }
+            parent = split.parent;
+            s = parent.len();
+        }
+        timings.partition += t0.elapsed().as_secs_f64();
+    }
+    // (partition, its training misclassification, final modes, modes not refit) of a pass.
+    type Pass = (Partition, f64, Vec<Option<usize>>, Vec<usize>);
+    let mut result: Option<Pass> = None;
     for pass in 0..=config.refine_passes {
         if pass > 0 {
+            let previous = result.as_ref().map(|r| r.0.clone());
             for i in 0..t {
                 if labels_now[i].is_some() {
                     let mut best = (f64::INFINITY, 0);
@@ -316,6 +359,14 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
                         );
                         if l < best.0 {
                             best = (l, mode);
+                        }
+                    }
+                    // Among the pieces of one split submodel the region decides (their
+                    // losses differ only by their refits' noise).
+                    if let Some(p) = &previous {
+                        let r = p.region(reg.matrix.row(i));
+                        if r < s && parent[r] == parent[best.1] {
+                            best.1 = r;
                         }
                     }
                     labels_now[i] = Some(best.1);
@@ -406,9 +457,9 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
         partition,
     )?;
     timings.total = start.elapsed().as_secs_f64();
-    let selected_centres = keep
+    let selected_centres = parent
         .iter()
-        .map(|&i| cands.centres[selection.selected[i]])
+        .map(|&p| cands.centres[selection.selected[keep[p]]])
         .collect();
     let warnings = {
         let mut w = Vec::new();
@@ -450,6 +501,7 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
         n_candidates: cands.len(),
         neighbours: cands.neighbours,
         selected_centres,
+        region_parent: parent,
         assignment,
         modes,
         origin: reg.origin,

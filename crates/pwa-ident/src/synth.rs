@@ -13,6 +13,8 @@
 //! * [`arx_data`]: PWARX systems with 3 modes and regressor `[y(t-1); u(t-1)]`, regions by
 //!   `y(t-1)` thresholds or by sectors of the regressor plane, equation error of a given
 //!   standard deviation, optionally gross output outliers in the training split only.
+//! * [`shared_submodel_data`]: three regions of a static input, two distinct submodels (the
+//!   outer regions share one).
 //!
 //! ```
 //! use pwa_ident::synth::{SsSpec, ss_data};
@@ -409,7 +411,8 @@ impl Default for ArxSpec {
     }
 }
 
-/// A generated PWARX data set (regressor `na = 1, nb = 0, nk = 1`: `r(t) = [y(t-1); u(t-1)]`).
+/// A generated PWARX data set (regressor `na = 1, nb = 0, nk = 1`: `r(t) = [y(t-1); u(t-1)]`;
+/// [`shared_submodel_set`]'s is `r(t) = [u(t)]`).
 #[derive(Debug, Clone)]
 pub struct ArxDataSet {
     /// Training split (true modes attached; with outliers if asked).
@@ -530,5 +533,87 @@ pub fn arx_data(spec: &ArxSpec, seed: u64) -> Result<ArxDataSet, IdentError> {
         partition,
         outliers: flags,
         noise_std: sigma,
+    })
+}
+
+/// The classic example of regions that share a submodel: static data `y(t) = f(u(t)) + e(t)`,
+/// `u` uniform on [-3, 3], `e ~ N(0, noise^2)`, with `f(u) = u + 2` for `u < -1` (region 0),
+/// `f(u) = -u` for `|u| <= 1` (region 1) and `f(u) = u + 2` again for `u > 1` (region 2): three
+/// regions, two distinct submodels, and no convex region holds both outer pieces. The true
+/// region of every sample is recorded. Regressor `r(t) = [u(t)]` (`na = nb = nk = 0`).
+///
+/// ```
+/// let d = pwa_ident::synth::shared_submodel_data(2, 50, 0.05, 3).unwrap();
+/// assert_eq!(d.n_samples(), 100);
+/// ```
+pub fn shared_submodel_data(
+    trials: usize,
+    samples: usize,
+    noise: f64,
+    seed: u64,
+) -> Result<Dataset, IdentError> {
+    if !(noise.is_finite() && noise >= 0.0) {
+        return Err(IdentError::InvalidSetting {
+            name: "noise",
+            reason: "must be finite and >= 0".into(),
+        });
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let trials = (0..trials)
+        .map(|_| {
+            let mut u = Array2::zeros((samples, 1));
+            let mut y = Array2::zeros((samples, 1));
+            let mut modes = Vec::with_capacity(samples);
+            for t in 0..samples {
+                let v: f64 = rng.random_range(-3.0..3.0);
+                let (f, mode) = if v < -1.0 {
+                    (v + 2.0, 0)
+                } else if v <= 1.0 {
+                    (-v, 1)
+                } else {
+                    (v + 2.0, 2)
+                };
+                u[[t, 0]] = v;
+                let e: f64 = StandardNormal.sample(&mut rng);
+                y[[t, 0]] = f + noise * e;
+                modes.push(mode);
+            }
+            Trial::new(u, y, 1.0, Some(modes))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(Dataset::new(trials)?)
+}
+
+/// [`shared_submodel_data`] as an [`ArxDataSet`]: training split from `2 seed`, test split from
+/// `2 seed + 1`, the true `theta` of each of the three regions (`[1; 2]`, `[-1; 0]`, `[1; 2]`)
+/// and the true partition (`u < -1`, `|u| <= 1`, `u > 1`).
+pub fn shared_submodel_set(
+    trials: usize,
+    samples: usize,
+    noise: f64,
+    seed: u64,
+) -> Result<ArxDataSet, IdentError> {
+    let train = shared_submodel_data(trials, samples, noise, seed.wrapping_mul(2))?;
+    let test = shared_submodel_data(trials, samples, noise, seed.wrapping_mul(2) | 1)?;
+    // argmax of (-2u - 2, 0, 2u - 2), in the gauge sum w = sum b = 0.
+    let partition = Partition::new(
+        array![[-2.0], [0.0], [2.0]],
+        array![-2.0 / 3.0, 4.0 / 3.0, -2.0 / 3.0],
+    )?;
+    Ok(ArxDataSet {
+        outliers: train
+            .trials()
+            .iter()
+            .map(|t| vec![false; t.len()])
+            .collect(),
+        train,
+        test,
+        thetas: vec![
+            array![[1.0], [2.0]],
+            array![[-1.0], [0.0]],
+            array![[1.0], [2.0]],
+        ],
+        partition,
+        noise_std: noise,
     })
 }
