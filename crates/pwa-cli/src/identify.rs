@@ -20,6 +20,7 @@ use crate::output;
 use pwa_ident::arx::{ArxConfig, identify};
 use pwa_ident::candidates::Sampling;
 use pwa_ident::loss::LossKind;
+use pwa_ident::order::Order;
 use pwa_ident::ss::{SsConfig, identify_ss};
 use pwa_ident::structure::Pipeline;
 
@@ -67,12 +68,14 @@ pub struct IdentifyArgs {
     /// Model form: io (PWARX, options marked [io]) or ss (state space, options marked [ss]).
     #[arg(long, value_enum, default_value_t = Form::Io)]
     pub form: Form,
-    /// [io] Number of past outputs in the regressor: y(t-1) .. y(t-na) [default: 1].
-    #[arg(long, value_name = "NA")]
-    pub na: Option<usize>,
-    /// [io] Input terms u(t-nk) .. u(t-nk-nb) in the regressor (nb + 1 of them) [default: 0].
-    #[arg(long, value_name = "NB")]
-    pub nb: Option<usize>,
+    /// [io] Number of past outputs in the regressor: y(t-1) .. y(t-na); or `auto[:MAX]`: chosen
+    /// from data among 0..=MAX (default 2) with a fixed --modes (docs/structure.md) [default: 1].
+    #[arg(long, value_name = "NA|auto[:MAX]")]
+    pub na: Option<crate::path::OrderArg>,
+    /// [io] Input terms u(t-nk) .. u(t-nk-nb) in the regressor (nb + 1 of them); or
+    /// `auto[:MAX]`: chosen from data among 0..=MAX (default 2) [default: 0].
+    #[arg(long, value_name = "NB|auto[:MAX]")]
+    pub nb: Option<crate::path::OrderArg>,
     /// [io] Input delay: the most recent input term is u(t-nk) (0 = the paper's eq. 4)
     /// [default: 0].
     #[arg(long, value_name = "NK")]
@@ -217,9 +220,10 @@ pub(crate) fn assignment_csv(
 /// The options of `pwa identify` that only `--form ss` uses (marked [ss] in --help).
 #[derive(clap::Args, Debug)]
 pub struct SsArgs {
-    /// [ss] State dimension n, at least 1 (required with --form ss).
-    #[arg(long, value_name = "N")]
-    pub order: Option<usize>,
+    /// [ss] State dimension n, at least 1 (required with --form ss); or `auto[:MAX]`: chosen
+    /// from data among 1..=MAX (default 4) with a fixed --modes (docs/structure.md).
+    #[arg(long, value_name = "N|auto[:MAX]")]
+    pub order: Option<crate::path::OrderArg>,
     /// [ss] Segment length K of the candidates: every K consecutive samples of a trial give
     /// one subspace model; K >= (2p + q + 2) (ceil(n / q) + 1) [default: 20].
     #[arg(long, value_name = "K")]
@@ -413,6 +417,15 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<usize> {
             if wrong.len() == 1 { "ies" } else { "y" }
         );
     }
+    let order_auto = [args.na, args.nb, args.ss.order]
+        .iter()
+        .any(|o| o.is_some_and(|o| o.is_auto()));
+    if order_auto && matches!(args.modes, crate::path::ModesArg::Auto(_)) {
+        bail!(
+            "--modes auto with an order auto (--na, --nb or --order): choose one at a time, the \
+             order at a fixed --modes S, then --modes auto at the chosen order"
+        );
+    }
     if args.huber_delta.is_some() && args.loss != Some(Loss::Huber) {
         bail!("--huber-delta is the threshold of --loss huber: give --loss huber, or drop it");
     }
@@ -429,11 +442,9 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<usize> {
     if args.form == Form::Ss {
         return run_ss(&args, &spec);
     }
-    let regressors = RegressorSpec::new(
-        args.na.unwrap_or(1),
-        args.nb.unwrap_or(0),
-        args.nk.unwrap_or(0),
-    );
+    let na = args.na.unwrap_or(crate::path::OrderArg::Fixed(1));
+    let nb = args.nb.unwrap_or(crate::path::OrderArg::Fixed(0));
+    let regressors = RegressorSpec::new(na.least(), nb.least(), args.nk.unwrap_or(0));
     let mut config = ArxConfig::new(regressors, args.modes.count());
     config.candidates.neighbours = args.neighbours;
     if let Some(n) = args.region_splits {
@@ -457,6 +468,26 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<usize> {
     config.validate().map_err(|e| name_option(e, &args))?;
     let data = load_csv(&args.data, &spec)?;
     check_data(&data, &args, &args.data)?;
+    if na.is_auto() || nb.is_auto() {
+        let (na_max, nb_max) = (na.max_or(2), nb.max_or(2));
+        let mut orders: Vec<Order> = (0..=na_max)
+            .flat_map(|a| (0..=nb_max).map(move |b| Order::Arx { na: a, nb: b }))
+            .filter(|o| match o {
+                Order::Arx { na: a, nb: b } => na.admits(*a) && nb.admits(*b),
+                Order::State(_) => false,
+            })
+            .collect();
+        orders.sort_by_key(|o| match o {
+            Order::Arx { na, nb } => (na + nb, *na),
+            Order::State(n) => (*n, 0),
+        });
+        let columns = data_columns(&args, data.dt());
+        return crate::path::identify_order(&args, &data, Pipeline::Arx(config), &orders, columns)
+            .map_err(|e| match e.downcast::<IdentError>() {
+                Ok(e) => name_option(e, &args),
+                Err(e) => e,
+            });
+    }
     if let crate::path::ModesArg::Auto(max) = args.modes {
         let columns = data_columns(&args, data.dt());
         return crate::path::identify_auto(&args, &data, Pipeline::Arx(config), max, columns)
@@ -525,8 +556,14 @@ fn write_outputs(
 /// `pwa identify --form ss`: settings checked (against p and q from the column lists) before
 /// the data are read, then [`identify_ss`].
 fn run_ss(args: &IdentifyArgs, spec: &CsvSpec) -> anyhow::Result<usize> {
-    let Some(order) = args.ss.order else {
+    let Some(order_arg) = args.ss.order else {
         bail!("--order: the state dimension n is required with --form ss");
+    };
+    // With auto the settings are checked at n = 1, the least order tried.
+    let order = if order_arg.is_auto() {
+        1
+    } else {
+        order_arg.least()
     };
     let defaults = SsConfig::default();
     let mut select = SelectConfig::default();
@@ -551,6 +588,15 @@ fn run_ss(args: &IdentifyArgs, spec: &CsvSpec) -> anyhow::Result<usize> {
         .map_err(|e| name_option(e, args))?;
     let data = load_csv(&args.data, spec)?;
     check_data(&data, args, &args.data)?;
+    if order_arg.is_auto() {
+        let orders: Vec<Order> = (1..=order_arg.max_or(4)).map(Order::State).collect();
+        let columns = data_columns(args, data.dt());
+        return crate::path::identify_order(args, &data, Pipeline::Ss(config), &orders, columns)
+            .map_err(|e| match e.downcast::<IdentError>() {
+                Ok(e) => name_option(e, args),
+                Err(e) => e,
+            });
+    }
     if let crate::path::ModesArg::Auto(max) = args.modes {
         let columns = data_columns(args, data.dt());
         return crate::path::identify_auto(args, &data, Pipeline::Ss(config), max, columns)

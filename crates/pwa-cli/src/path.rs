@@ -9,6 +9,7 @@ use std::str::FromStr;
 use anyhow::{Context, bail};
 use pwa_core::{DataColumns, Dataset};
 use pwa_ident::IdentError;
+use pwa_ident::order::{Order, OrderChoice, order_path};
 use pwa_ident::structure::{
     ModesChoice, ModesPath, Pipeline, PipelineReport, StructureConfig, modes_path,
 };
@@ -56,6 +57,70 @@ impl FromStr for ModesArg {
             // A fixed 0 is the library's to reject (its message names the setting `modes`).
             None if text == "0" => Ok(ModesArg::Fixed(0)),
             None => number(text, "the number of modes").map(ModesArg::Fixed),
+        }
+    }
+}
+
+/// `--order`, `--na`, `--nb`: an order, or `auto[:MAX]` (chosen from data at a fixed number
+/// of modes; the default MAX is the option's).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OrderArg {
+    /// Exactly this order.
+    Fixed(usize),
+    /// Chosen from data, at most MAX when given.
+    Auto(Option<usize>),
+}
+
+impl OrderArg {
+    /// Whether the order is chosen from data.
+    pub fn is_auto(self) -> bool {
+        matches!(self, OrderArg::Auto(_))
+    }
+
+    /// The fixed order, or 0 for `auto` (the settings are then checked at the least order).
+    pub fn least(self) -> usize {
+        match self {
+            OrderArg::Fixed(n) => n,
+            OrderArg::Auto(_) => 0,
+        }
+    }
+
+    /// The largest order to try: the fixed one, MAX, or `default` for `auto`.
+    pub fn max_or(self, default: usize) -> usize {
+        match self {
+            OrderArg::Fixed(n) => n,
+            OrderArg::Auto(max) => max.unwrap_or(default),
+        }
+    }
+
+    /// Whether order `n` is one to try.
+    pub fn admits(self, n: usize) -> bool {
+        match self {
+            OrderArg::Fixed(f) => n == f,
+            OrderArg::Auto(_) => true,
+        }
+    }
+}
+
+impl FromStr for OrderArg {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        let number = |t: &str, what: &str| -> Result<usize, String> {
+            t.parse::<usize>().map_err(|_| {
+                format!(
+                    "{what} must be a whole number >= 0, got {t:?} (use a number, `auto` or \
+                     `auto:MAX`)"
+                )
+            })
+        };
+        match text.strip_prefix("auto") {
+            Some("") => Ok(OrderArg::Auto(None)),
+            Some(rest) => match rest.strip_prefix(':') {
+                Some(max) => number(max, "MAX of auto:MAX").map(|m| OrderArg::Auto(Some(m))),
+                None => Err(format!("expected `auto` or `auto:MAX`, got {text:?}")),
+            },
+            None => number(text, "the order").map(OrderArg::Fixed),
         }
     }
 }
@@ -147,21 +212,7 @@ pub fn identify_auto(
         ));
     }
     if let Some(p) = &args.assignment {
-        let csv = match &report {
-            PipelineReport::Arx(r) => crate::identify::assignment_csv(
-                &r.origin,
-                &r.assignment,
-                &r.assignment_loss,
-                &r.modes,
-            )?,
-            PipelineReport::Ss(r) => crate::identify::assignment_csv(
-                &r.observations,
-                &r.selection.assignment,
-                &r.assignment_loss,
-                &r.labels,
-            )?,
-        };
-        files.push(("--assignment", p, csv.into_bytes()));
+        files.push(("--assignment", p, assignment_of(&report)?.into_bytes()));
     }
     // The plot is drawn to a temporary PNG beside its target (plotters writes a file) and
     // renamed after the other outputs are in place.
@@ -211,6 +262,101 @@ pub fn identify_auto(
         path.seconds
     );
     Ok(warnings)
+}
+
+/// The orders `orders` at the pipeline's number of modes, then the model at the chosen order
+/// written to `-o`, the report (`{"order_path": ..., "report": ...}`) and the assignment, all
+/// or nothing; the table printed. Returns the number of warnings printed.
+pub fn identify_order(
+    args: &crate::identify::IdentifyArgs,
+    data: &Dataset,
+    pipeline: Pipeline,
+    orders: &[Order],
+    columns: DataColumns,
+) -> anyhow::Result<usize> {
+    if orders.is_empty() {
+        bail!("no order to try: auto:MAX with MAX below the least order (--order auto:0?)");
+    }
+    let OrderChoice {
+        path,
+        model,
+        report,
+    } = order_path(data, &pipeline, orders, &StructureConfig::default())?;
+    let mut table =
+        String::from("  order            validation (se)        BIC           parameters\n");
+    let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4e}"));
+    for p in &path.points {
+        let mark = if p.order == path.chosen { "*" } else { " " };
+        let _ = writeln!(
+            table,
+            "{mark} {:<15}  {} ({})  {}  {}{}",
+            p.order.to_string(),
+            opt(p.validation_error),
+            opt(p.validation_se),
+            opt(p.criterion),
+            p.parameters.map_or("-".into(), |k| k.to_string()),
+            if p.failures.is_empty() {
+                String::new()
+            } else {
+                format!("  ({} failed fits: {})", p.failures.len(), p.failures[0])
+            }
+        );
+    }
+    eprint!("{table}");
+    let main = model.with_data(columns)?.to_json_string();
+    let mut files: Vec<(&'static str, &Path, Vec<u8>)> =
+        vec![("-o", args.output.as_path(), main.into_bytes())];
+    if let Some(p) = &args.report {
+        let json = serde_json::json!({ "order_path": &path, "report": &report });
+        files.push((
+            "--report",
+            p,
+            serde_json::to_string_pretty(&json)?.into_bytes(),
+        ));
+    }
+    if let Some(p) = &args.assignment {
+        files.push(("--assignment", p, assignment_of(&report)?.into_bytes()));
+    }
+    let refs: Vec<(&'static str, &Path, &[u8])> = files
+        .iter()
+        .map(|(f, p, b)| (*f, *p, b.as_slice()))
+        .collect();
+    crate::output::write_all(&refs)?;
+    let mut warnings = crate::warn(&path.warnings);
+    warnings += crate::warn(match &report {
+        PipelineReport::Arx(r) => &r.warnings,
+        PipelineReport::Ss(r) => &r.warnings,
+    });
+    eprintln!(
+        "pwa identify: chose {} at s = {} ({}, {} folds{}; {:.2} s)",
+        path.chosen,
+        path.modes,
+        match path.rule {
+            pwa_ident::structure::ChoiceRule::OneStandardError => "one-standard-error rule",
+            pwa_ident::structure::ChoiceRule::Criterion => "least BIC: one trial",
+        },
+        path.folds,
+        path.gap_order.map_or(String::new(), |n| format!(
+            "; singular-value gap at n = {n}"
+        )),
+        path.seconds
+    );
+    Ok(warnings)
+}
+
+/// The assignment CSV of a pipeline report.
+fn assignment_of(report: &PipelineReport) -> anyhow::Result<String> {
+    match report {
+        PipelineReport::Arx(r) => {
+            crate::identify::assignment_csv(&r.origin, &r.assignment, &r.assignment_loss, &r.modes)
+        }
+        PipelineReport::Ss(r) => crate::identify::assignment_csv(
+            &r.observations,
+            &r.selection.assignment,
+            &r.assignment_loss,
+            &r.labels,
+        ),
+    }
 }
 
 /// The table printed to stderr: one line per `s`.

@@ -235,3 +235,81 @@ fn one_trial_falls_back_to_the_criterion_with_a_warning() {
     assert!(err.contains("least BIC: one trial"), "{err}");
     assert!(pwa_core::PwaModel::load_json(&model).is_ok());
 }
+
+#[test]
+fn na_auto_chooses_the_fixture_regressor_orders() {
+    let dir = scratch("na-auto");
+    let data = fixture("pwarx", "pwarx_1d.csv");
+    let (model, report) = (dir.join("model.json"), dir.join("report.json"));
+    let mut args = vec!["identify", "--report", report.to_str().unwrap()];
+    let a = arx_args(data.to_str().unwrap(), model.to_str().unwrap(), true);
+    // The fixture's own orders are na = 1, nb = 0: replace them by auto.
+    let a: Vec<&str> = a
+        .chunks(2)
+        .flat_map(|kv| match kv[0] {
+            "--na" => vec!["--na", "auto:2"],
+            "--nb" => vec!["--nb", "auto:1"],
+            _ => kv.to_vec(),
+        })
+        .collect();
+    args.extend(a);
+    args.extend(["--modes", "3"]);
+    let out = pwa(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(err.contains("chose na = 1, nb = 0 at s = 3"), "{err}");
+    let pwa_core::PwaModel::Arx(m) = pwa_core::PwaModel::load_json(&model).unwrap() else {
+        panic!("a PWARX model")
+    };
+    assert_eq!((m.spec.na, m.spec.nb, m.spec.nk), (1, 0, 1));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let points = r["order_path"]["points"].as_array().unwrap();
+    assert_eq!(points.len(), 6, "na 0..=2 x nb 0..=1");
+    assert_eq!(
+        r["order_path"]["chosen"]["arx"]["na"], 1,
+        "{:#}",
+        r["order_path"]
+    );
+}
+
+#[test]
+fn bad_order_arguments_are_named() {
+    let dir = scratch("bad-order");
+    let data = fixture("pwarx", "pwarx_1d.csv");
+    let model = dir.join("model.json");
+    let (d, m) = (data.to_str().unwrap(), model.to_str().unwrap());
+    let base = [
+        "identify",
+        "--data",
+        d,
+        "--inputs",
+        "u",
+        "--outputs",
+        "y",
+        "-o",
+        m,
+    ];
+    for (extra, needle) in [
+        (
+            &["--na", "auto", "--modes", "auto"][..],
+            "choose one at a time",
+        ),
+        (
+            &["--na", "autox", "--modes", "2"][..],
+            "expected `auto` or `auto:MAX`",
+        ),
+        (
+            &["--form", "ss", "--order", "auto:0", "--modes", "2"][..],
+            "no order to try",
+        ),
+    ] {
+        let _ = std::fs::remove_file(&model);
+        let mut args = base.to_vec();
+        args.extend(extra);
+        let out = pwa(&args);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains(needle), "{extra:?}: {}", stderr(&out));
+        assert!(!model.exists());
+    }
+}

@@ -40,6 +40,7 @@ pub mod baseline;
 pub mod candidates;
 pub mod error;
 pub mod loss;
+pub mod order;
 pub mod score;
 mod split;
 pub mod ss;

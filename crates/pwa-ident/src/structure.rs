@@ -81,7 +81,7 @@ impl Pipeline {
     /// The settings of the fits on validation folds: the same, with the branch-and-bound of the
     /// selection limited to [`VALIDATION_INTEGER_TIME`] seconds (an unproved integer solution
     /// there changes a held-out error, not a certificate the user sees).
-    fn for_validation(self) -> Pipeline {
+    pub(crate) fn for_validation(self) -> Pipeline {
         match self {
             Pipeline::Arx(mut c) => {
                 c.select.integer_time_limit =
@@ -277,7 +277,7 @@ pub struct ModesChoice {
 }
 
 /// Per output, the variance of the outputs over all samples of `data` (1 where it is 0).
-fn output_variances(data: &Dataset) -> Vec<f64> {
+pub(crate) fn output_variances(data: &Dataset) -> Vec<f64> {
     let q = data.n_outputs();
     let (mut sum, mut sq, mut n) = (vec![0.0; q], vec![0.0; q], 0usize);
     for tr in data.trials() {
@@ -300,7 +300,7 @@ fn output_variances(data: &Dataset) -> Vec<f64> {
 
 /// Sum of normalized squared one-step errors of `model` on `data` and their count; `None` when
 /// a prediction is not finite or there is nothing to predict.
-fn one_step_sse(model: &PwaModel, data: &Dataset, var: &[f64]) -> Option<(f64, usize)> {
+pub(crate) fn one_step_sse(model: &PwaModel, data: &Dataset, var: &[f64]) -> Option<(f64, usize)> {
     let pred = model.predict_one_step(data).ok()?;
     let mut sse = 0.0;
     for (p, t) in pred.outputs.outer_iter().zip(pred.targets.outer_iter()) {
@@ -313,7 +313,7 @@ fn one_step_sse(model: &PwaModel, data: &Dataset, var: &[f64]) -> Option<(f64, u
 }
 
 /// Parameters of `model`: submodel entries plus `(s - 1)(d + 1)` for the partition.
-fn parameters(model: &PwaModel) -> usize {
+pub(crate) fn parameters(model: &PwaModel) -> usize {
     let s = model.n_modes();
     let (per_mode, d) = match model {
         PwaModel::Arx(m) => (m.submodels[0].theta().len(), m.regressor_dim()),
@@ -323,6 +323,56 @@ fn parameters(model: &PwaModel) -> usize {
         }
     };
     s * per_mode + s.saturating_sub(1) * (d + 1)
+}
+
+/// Trial-wise held-out one-step errors of `pipeline` over `k` folds (trial `i` in fold
+/// `i mod k`; never split): per trial, its mean normalized squared one-step error under the
+/// model identified on the other folds' trials (`None` where that fit failed or a prediction is
+/// not finite), and why those failed.
+pub(crate) fn held_out_errors(
+    data: &Dataset,
+    k: usize,
+    pipeline: &Pipeline,
+    var: &[f64],
+) -> Result<(Vec<Option<f64>>, Vec<String>), IdentError> {
+    let trials = data.trials();
+    let mut errs = vec![None; trials.len()];
+    let mut failures = Vec::new();
+    for fold in 0..k {
+        let train: Vec<Trial> = (0..trials.len())
+            .filter(|i| i % k != fold)
+            .map(|i| trials[i].clone())
+            .collect();
+        let train = Dataset::new(train)?;
+        match pipeline.identify(&train) {
+            Ok((model, _)) => {
+                for i in (0..trials.len()).filter(|i| i % k == fold) {
+                    let one = Dataset::new(vec![trials[i].clone()])?;
+                    errs[i] = one_step_sse(&model, &one, var).map(|(e, n)| e / n as f64);
+                    if errs[i].is_none() {
+                        failures.push(format!("fold {fold}: no finite prediction of trial {i}"));
+                    }
+                }
+            }
+            Err(e) => failures.push(format!("fold {fold}: {e}")),
+        }
+    }
+    Ok((errs, failures))
+}
+
+/// Mean of per-trial errors and its standard error `sd / sqrt(n)`; `None` when an error is
+/// missing or there are fewer than two.
+pub(crate) fn mean_se(errs: &[Option<f64>]) -> (Option<f64>, Option<f64>) {
+    let Some(e) = errs.iter().copied().collect::<Option<Vec<f64>>>() else {
+        return (None, None);
+    };
+    if e.len() < 2 {
+        return (None, None);
+    }
+    let n = e.len() as f64;
+    let mean = e.iter().sum::<f64>() / n;
+    let var = e.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1.0);
+    (Some(mean), Some((var / n).sqrt()))
 }
 
 /// The path over `s = 1..=config.max_modes` for `data` with `pipeline` (see the module docs).
@@ -382,30 +432,11 @@ pub fn modes_path(
                 .to_string(),
         );
     } else {
-        for fold in 0..k {
-            let train: Vec<Trial> = (0..trials.len())
-                .filter(|i| i % k != fold)
-                .map(|i| trials[i].clone())
-                .collect();
-            let train = Dataset::new(train)?;
-            let held: Vec<usize> = (0..trials.len()).filter(|i| i % k == fold).collect();
-            for s in 1..=max {
-                match pipeline.with_modes(s).for_validation().identify(&train) {
-                    Ok((model, _)) => {
-                        for &i in &held {
-                            let one = Dataset::new(vec![trials[i].clone()])?;
-                            per_trial[s - 1][i] =
-                                one_step_sse(&model, &one, &var).map(|(e, n)| e / n as f64);
-                            if per_trial[s - 1][i].is_none() {
-                                failures[s - 1].push(format!(
-                                    "fold {fold}: no finite prediction of trial {i}"
-                                ));
-                            }
-                        }
-                    }
-                    Err(e) => failures[s - 1].push(format!("fold {fold}: {e}")),
-                }
-            }
+        for s in 1..=max {
+            let (errs, fails) =
+                held_out_errors(data, k, &pipeline.with_modes(s).for_validation(), &var)?;
+            per_trial[s - 1] = errs;
+            failures[s - 1].extend(fails);
         }
     }
 
@@ -424,20 +455,7 @@ pub fn modes_path(
             },
             None => (None, None, None),
         };
-        let errs: Option<Vec<f64>> = if trials.len() < 2 {
-            None
-        } else {
-            per_trial[s - 1].iter().copied().collect()
-        };
-        let (validation_error, validation_se) = match errs {
-            Some(e) => {
-                let n = e.len() as f64;
-                let mean = e.iter().sum::<f64>() / n;
-                let var = e.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1.0);
-                (Some(mean), Some((var / n).sqrt()))
-            }
-            None => (None, None),
-        };
+        let (validation_error, validation_se) = mean_se(&per_trial[s - 1]);
         points.push(ModesPoint {
             modes: s,
             cost: p.selection.integer_cost,
