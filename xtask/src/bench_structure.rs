@@ -2,14 +2,22 @@
 //! ([`pwa_ident::structure::modes_path`]) chooses the true `s`, on seeded PWARX sets with true
 //! `s` in {2, ..., 6}, regions of unequal size (the smallest 5% of the data by default) and
 //! noise 1% and 5%; and the time of the whole path against one fit at the true `s`, measured
-//! side by side on each set.
+//! side by side on each set. With `--orders`, also how often the order path
+//! ([`pwa_ident::order::order_path`], at the true `s`) chooses the true regressor orders
+//! `(na, nb) = (1, 0)` among `na = 0..=2`, `nb = 0..=1`. With `--ss`, the same for seeded
+//! state-space sets ([`pwa_ident::synth::ss_data`]: n = 2, q = 2, true s 2 and 3, the oblique
+//! switches and D differing by mode of bench-ident, noise 1% and 5% of the output range): the
+//! modes path `s = 1..=4` and the order path `n = 1..=4` at the true `s`.
 
 use std::io::Write as _;
 use std::time::Instant;
 
 use pwa_core::RegressorSpec;
 use pwa_ident::arx::{ArxConfig, identify};
+use pwa_ident::order::{Order, order_path};
+use pwa_ident::ss::{SsConfig, identify_ss};
 use pwa_ident::structure::{ChoiceRule, Pipeline, StructureConfig, modes_path, structure_arx_data};
+use pwa_ident::synth::{SsSpec, ss_data};
 
 /// Arguments of `bench-structure`.
 #[derive(clap::Args, Debug)]
@@ -38,10 +46,25 @@ pub struct Args {
     /// Folds of the validation.
     #[arg(long, default_value_t = 5)]
     folds: usize,
+    /// Also choose the regressor orders (na, nb) at the true s on every PWARX set.
+    #[arg(long)]
+    orders: bool,
+    /// Run the state-space family instead of the PWARX one (modes and state order).
+    #[arg(long)]
+    ss: bool,
+    /// State-space family: trials per set.
+    #[arg(long, default_value_t = 10)]
+    ss_trials: usize,
+    /// State-space family: samples per trial.
+    #[arg(long, default_value_t = 100)]
+    ss_samples: usize,
 }
 
 /// Runs the benchmark and prints one line per set and a summary per noise level.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.ss {
+        return run_ss(&args);
+    }
     let cfg = StructureConfig {
         max_modes: args.max_modes,
         folds: args.folds,
@@ -57,12 +80,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.max_modes,
         args.folds
     );
-    println!("true  noise  seed  chosen  bic  rule        path s   fit s   ratio");
-    // Per noise level: (sets, chosen right, BIC right, ratios).
-    let mut summary: Vec<(f64, usize, usize, usize, Vec<f64>)> = args
+    println!("true  noise  seed  chosen  bic  rule        path s   fit s   ratio  order");
+    // Per noise level: (sets, chosen right, BIC right, ratios, orders right).
+    let mut summary: Vec<(f64, usize, usize, usize, Vec<f64>, usize)> = args
         .noise
         .iter()
-        .map(|&n| (n, 0, 0, 0, Vec::new()))
+        .map(|&n| (n, 0, 0, 0, Vec::new(), 0))
+        .collect();
+    let grid: Vec<Order> = [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (2, 1)]
+        .into_iter()
+        .map(|(na, nb)| Order::Arx { na, nb })
         .collect();
     for &s_true in &args.modes {
         for (ni, &noise) in args.noise.iter().enumerate() {
@@ -92,11 +119,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     ChoiceRule::OneStandardError => "one-se",
                     ChoiceRule::Criterion => "criterion",
                 };
+                let order = if args.orders {
+                    let o = order_path(
+                        &data,
+                        &Pipeline::Arx(ArxConfig::new(spec, s_true)),
+                        &grid,
+                        &cfg,
+                    )?;
+                    Some(o.path.chosen)
+                } else {
+                    None
+                };
                 println!(
                     "{s_true:>4}  {noise:>5.2}  {set_seed:>4}  {:>6}  {bic:>3}  {rule:<10}  \
-                     {path:>6.1}  {fit:>6.2}  {:>6.1}",
+                     {path:>6.1}  {fit:>6.2}  {:>6.1}  {}",
                     out.path.chosen,
-                    path / fit
+                    path / fit,
+                    order.map_or("-".into(), |o| o.to_string())
                 );
                 std::io::stdout().flush()?;
                 let e = &mut summary[ni];
@@ -104,16 +143,113 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 e.2 += usize::from(out.path.chosen == s_true);
                 e.3 += usize::from(bic == s_true);
                 e.4.push(path / fit);
+                e.5 += usize::from(order == Some(Order::Arx { na: 1, nb: 0 }));
             }
         }
     }
-    for (noise, sets, right, bic, ratios) in &mut summary {
+    for (noise, sets, right, bic, ratios, orders) in &mut summary {
         ratios.sort_by(f64::total_cmp);
         let median = ratios.get(ratios.len() / 2).copied().unwrap_or(f64::NAN);
         println!(
             "noise {noise:.2}: true s chosen in {right}/{sets} sets ({:.0}%), by BIC alone \
              {bic}/{sets}; path / one fit at the true s: median {median:.1}x, worst {:.1}x",
             100.0 * *right as f64 / *sets as f64,
+            ratios.last().copied().unwrap_or(f64::NAN)
+        );
+        if args.orders {
+            println!(
+                "noise {noise:.2}: true (na, nb) = (1, 0) chosen in {orders}/{sets} sets ({:.0}%)",
+                100.0 * *orders as f64 / *sets as f64
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The state-space family (`--ss`).
+fn run_ss(args: &Args) -> anyhow::Result<()> {
+    let cfg = StructureConfig {
+        max_modes: 4,
+        folds: args.folds,
+        ..StructureConfig::default()
+    };
+    let base = SsConfig {
+        order: 2,
+        segment: 20,
+        ..SsConfig::default()
+    };
+    println!(
+        "bench-structure --ss: n = 2, q = 2, {} trials x {} samples, segment {}, modes path s = \
+         1..=4, order path n = 1..=4 at the true s, {} folds",
+        args.ss_trials, args.ss_samples, base.segment, args.folds
+    );
+    println!("true  noise  seed  chosen  path s   fit s   ratio  order  gap");
+    let orders: Vec<Order> = (1..=4).map(Order::State).collect();
+    let mut summary: Vec<(f64, usize, usize, usize, usize, Vec<f64>)> = args
+        .noise
+        .iter()
+        .map(|&n| (n, 0, 0, 0, 0, Vec::new()))
+        .collect();
+    for s_true in [2usize, 3] {
+        for (ni, &noise) in args.noise.iter().enumerate() {
+            for seed in 0..args.seeds {
+                let set_seed = 1000 * s_true as u64 + 100 * ni as u64 + seed;
+                let spec = SsSpec {
+                    modes: s_true,
+                    noise,
+                    trials: args.ss_trials,
+                    samples: args.ss_samples,
+                    ..SsSpec::default()
+                };
+                let data = ss_data(&spec, set_seed)?.train;
+                let t0 = Instant::now();
+                identify_ss(
+                    &data,
+                    &SsConfig {
+                        modes: s_true,
+                        ..base.clone()
+                    },
+                )?;
+                let fit = t0.elapsed().as_secs_f64();
+                let out = modes_path(&data, &Pipeline::Ss(base.clone()), &cfg)?;
+                let o = order_path(
+                    &data,
+                    &Pipeline::Ss(SsConfig {
+                        modes: s_true,
+                        ..base.clone()
+                    }),
+                    &orders,
+                    &cfg,
+                )?;
+                let ratio = out.path.seconds / fit;
+                println!(
+                    "{s_true:>4}  {noise:>5.2}  {set_seed:>4}  {:>6}  {:>6.1}  {fit:>6.2}  \
+                     {ratio:>6.1}  {:>5}  {:>3}",
+                    out.path.chosen,
+                    out.path.seconds,
+                    o.path.chosen.to_string(),
+                    o.path.gap_order.map_or("-".into(), |n| n.to_string())
+                );
+                std::io::stdout().flush()?;
+                let e = &mut summary[ni];
+                e.1 += 1;
+                e.2 += usize::from(out.path.chosen == s_true);
+                e.3 += usize::from(o.path.chosen == Order::State(2));
+                e.4 += usize::from(o.path.gap_order == Some(2));
+                e.5.push(ratio);
+            }
+        }
+    }
+    for (noise, sets, right, order, gap, ratios) in &mut summary {
+        ratios.sort_by(f64::total_cmp);
+        let pct = |k: usize| 100.0 * k as f64 / *sets as f64;
+        println!(
+            "noise {noise:.2}: true s chosen in {right}/{sets} sets ({:.0}%); true n = 2 chosen \
+             in {order}/{sets} ({:.0}%), singular-value gap at 2 in {gap}/{sets}; path / one fit: \
+             median {:.1}x, worst {:.1}x",
+            pct(*right),
+            pct(*order),
+            ratios.get(ratios.len() / 2).copied().unwrap_or(f64::NAN),
             ratios.last().copied().unwrap_or(f64::NAN)
         );
     }
