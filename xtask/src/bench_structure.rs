@@ -52,6 +52,12 @@ pub struct Args {
     /// Run the state-space family instead of the PWARX one (modes and state order).
     #[arg(long)]
     ss: bool,
+    /// PWARX family: `ArxConfig::max_region_splits` of every fit (default: the library's).
+    #[arg(long)]
+    region_splits: Option<usize>,
+    /// Print every point of each path (s, cost, validation error and its standard error).
+    #[arg(long)]
+    verbose: bool,
     /// State-space family: trials per set.
     #[arg(long, default_value_t = 10)]
     ss_trials: usize,
@@ -71,6 +77,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ..StructureConfig::default()
     };
     let spec = RegressorSpec::new(1, 0, 1);
+    let arx = |s: usize| {
+        let mut c = ArxConfig::new(spec, s);
+        if let Some(n) = args.region_splits {
+            c.max_region_splits = n;
+        }
+        c
+    };
     println!(
         "bench-structure: PWARX, {} trials x {} samples, smallest mode {:.0}%, path s = 1..={}, \
          {} folds",
@@ -104,9 +117,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     set_seed,
                 )?;
                 let t0 = Instant::now();
-                identify(&data, &ArxConfig::new(spec, s_true))?;
+                identify(&data, &arx(s_true))?;
                 let fit = t0.elapsed().as_secs_f64();
-                let out = modes_path(&data, &Pipeline::Arx(ArxConfig::new(spec, 1)), &cfg)?;
+                let out = modes_path(&data, &Pipeline::Arx(arx(1)), &cfg)?;
+                if args.verbose {
+                    for p in &out.path.points {
+                        println!(
+                            "      s = {}: cost {:.4e}, fitted modes {:?}, validation {:?} (se {:?}), \
+                             failures {:?}",
+                            p.modes,
+                            p.cost,
+                            p.fitted_modes,
+                            p.validation_error,
+                            p.validation_se,
+                            p.failures
+                        );
+                    }
+                }
                 let path = out.path.seconds;
                 let bic = out
                     .path
@@ -120,12 +147,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     ChoiceRule::Criterion => "criterion",
                 };
                 let order = if args.orders {
-                    let o = order_path(
-                        &data,
-                        &Pipeline::Arx(ArxConfig::new(spec, s_true)),
-                        &grid,
-                        &cfg,
-                    )?;
+                    let o = order_path(&data, &Pipeline::Arx(arx(s_true)), &grid, &cfg)?;
                     Some(o.path.chosen)
                 } else {
                     None
