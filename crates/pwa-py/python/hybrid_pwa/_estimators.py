@@ -190,8 +190,10 @@ class PwarxRegressor(RegressorMixin, _ModelEstimator):
     Parameters mirror ``pwa identify``'s options: ``loss`` is ``"squared"``, ``"absolute"`` or
     ``"huber"`` (threshold ``huber_delta``); ``candidates`` (with ``seed``) uses a random subset
     of that many regressors as candidate centres; ``dt`` is the sample period (seconds);
-    ``gap`` and ``solver`` go to the selection; ``refine_passes`` and ``relabel_by_partition``
-    to the pipeline (``pwa_ident::arx::ArxConfig``).
+    ``gap`` and ``solver`` go to the selection; ``refine_passes``, ``relabel_by_partition`` and
+    ``region_splits`` (``--region-splits``: at most that many modes that no convex region holds
+    are split into convex pieces, so ``n_modes_`` can exceed ``modes``; 0 = off) to the pipeline
+    (``pwa_ident::arx::ArxConfig``).
 
     Fitted attributes: ``model_`` (:class:`Model`, JSON-compatible with the command line),
     ``n_features_in_`` (p), ``n_outputs_`` (q), ``n_modes_``, ``thetas_`` (``s x (m+1) x q``,
@@ -219,6 +221,7 @@ class PwarxRegressor(RegressorMixin, _ModelEstimator):
         solver: str = "auto",
         refine_passes: int = 1,
         relabel_by_partition: bool = True,
+        region_splits: int = 2,
     ) -> None:
         self.modes = modes
         self.na = na
@@ -235,6 +238,7 @@ class PwarxRegressor(RegressorMixin, _ModelEstimator):
         self.solver = solver
         self.refine_passes = refine_passes
         self.relabel_by_partition = relabel_by_partition
+        self.region_splits = region_splits
 
     def _config(self) -> Dict[str, Any]:
         """The library's ``ArxConfig`` (as ``pwa identify`` builds it from the same options)."""
@@ -257,6 +261,7 @@ class PwarxRegressor(RegressorMixin, _ModelEstimator):
             },
             "refine_passes": self.refine_passes,
             "relabel_by_partition": self.relabel_by_partition,
+            "max_region_splits": self.region_splits,
         }
 
     def fit(self, X: Trials, y: Any, columns: Optional[Dict[str, Any]] = None) -> "PwarxRegressor":
