@@ -229,7 +229,8 @@ pub struct ModesPoint {
     /// [`pwa_select::PathPoint::lambda_range`]); `None` when none does.
     pub lambda_range: Option<(f64, f64)>,
     /// Modes of the model identified on all the data at `s` (fewer when a selected submodel
-    /// explains nothing); `None` when that identification failed.
+    /// explains nothing, more when a PWARX mode was split into convex pieces,
+    /// `ArxConfig::max_region_splits`); `None` when that identification failed.
     pub fitted_modes: Option<usize>,
     /// Normalized one-step mean squared error of that model on all the data.
     pub training_error: Option<f64>,
