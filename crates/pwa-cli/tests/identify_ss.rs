@@ -407,7 +407,7 @@ fn help_documents_the_state_space_options_and_defaults() {
     let help = String::from_utf8_lossy(&out.stdout).replace('\n', " ");
     let help = help.split_whitespace().collect::<Vec<_>>().join(" ");
     for needle in [
-        "--order <N>",
+        "--order <N|auto[:MAX]>",
         "required with --form ss",
         "--segment <K>",
         "[default: 20]",
