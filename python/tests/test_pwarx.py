@@ -85,12 +85,12 @@ def test_region_splits_give_a_shared_submodel_two_regions():
     train = [draw(150) for _ in range(2)]
     test = [draw(150) for _ in range(2)]
     X, Y = [t[0] for t in train], [t[1] for t in train]
-    est = hp.PwarxRegressor(modes=2, na=0, nb=0, nk=0).fit(X, Y)
+    est = hp.PwarxRegressor(modes=2, na=0, nb=0, nk=0, region_splits=2).fit(X, Y)
     assert est.n_modes_ == 3
     classes = np.concatenate(est.classify([t[0] for t in test], [t[1] for t in test]))
     wrong, _ = best_permutation(classes, np.concatenate([t[2] for t in test]), 3)
     assert wrong <= 0.03, f"test misclassification {wrong}"
-    plain = hp.PwarxRegressor(modes=2, na=0, nb=0, nk=0, region_splits=0).fit(X, Y)
+    plain = hp.PwarxRegressor(modes=2, na=0, nb=0, nk=0).fit(X, Y)
     assert plain.n_modes_ == 2
 
 
@@ -153,7 +153,7 @@ def fixture_cli_args(name):
         (["--loss", "huber", "--huber-delta", "0.05"], {"loss": "huber", "huber_delta": 0.05}),
         (["--candidates", "80", "--seed", "3", "--neighbours", "6"],
          {"candidates": 80, "seed": 3, "neighbours": 6}),
-        (["--region-splits", "0"], {"region_splits": 0}),
+        (["--region-splits", "2"], {"region_splits": 2}),
     ],
 )
 def test_fit_bit_equal_with_cli(tmp_path, pwa_cli, cli_opts, py_opts):

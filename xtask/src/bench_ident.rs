@@ -5,7 +5,8 @@
 //! generic 2- and 3-mode state-space systems measured in full (q = n) or through one output
 //! (q < n) with oblique switches and D differing by mode (`pwa_ident::synth::ss_data`), and
 //! 3-mode PWARX sets, clean and with 5 % gross outliers (`pwa_ident::synth::arx_data`), and the
-//! three-region, two-submodel set of `pwa_ident::synth::shared_submodel_set` fitted with s = 2.
+//! three-region, two-submodel set of `pwa_ident::synth::shared_submodel_set` fitted with s = 2
+//! and `max_region_splits` 2.
 //!
 //! Per set and seed: misclassification of the assignment (eq. 9, training split) and of the
 //! learned partition on the test split (modes of the test samples from the partition applied
@@ -612,7 +613,10 @@ fn run_arx(case: &Case, seed: u64, overlay_json: &Option<String>) -> anyhow::Res
         Family::Shared { noise } => (
             ArxSpec::default(),
             pwa_ident::synth::shared_submodel_set(4, 150, *noise, seed)?,
-            ArxConfig::new(pwa_core::RegressorSpec::new(0, 0, 0), 2),
+            ArxConfig {
+                max_region_splits: 2,
+                ..ArxConfig::new(pwa_core::RegressorSpec::new(0, 0, 0), 2)
+            },
         ),
         _ => unreachable!(),
     };

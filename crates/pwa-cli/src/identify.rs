@@ -98,7 +98,7 @@ pub struct IdentifyArgs {
     #[arg(long, value_name = "SEED")]
     pub seed: Option<u64>,
     /// [io] Regions that share a submodel: at most this many times, split a mode that no
-    /// convex region holds into two convex pieces (0 = off; docs/pwarx.md) [default: 2].
+    /// convex region holds into two convex pieces (e.g. 2; docs/pwarx.md) [default: 0, off].
     #[arg(long, value_name = "N")]
     pub region_splits: Option<usize>,
     /// Outlier cost rho, in loss units (with --form ss: of the per-output normalized loss):

@@ -173,9 +173,9 @@ fn help_documents_the_defaults() {
 }
 
 /// `--region-splits`: on data where one submodel holds two regions that no convex region holds
-/// together (`pwa_ident::synth::shared_submodel_data`), `--modes 2` gives a model of three
-/// regions (two submodels equal up to their refits) by default and two with `--region-splits
-/// 0`; the option is refused with `--form ss`.
+/// together (`pwa_ident::synth::shared_submodel_data`), `--modes 2 --region-splits 2` gives a
+/// model of three regions (two submodels equal up to their refits), and two by default (off);
+/// the option is refused with `--form ss`.
 #[test]
 fn region_splits_give_convex_regions_to_a_shared_submodel() {
     let dir = scratch("region-splits");
@@ -218,7 +218,7 @@ fn region_splits_give_convex_regions_to_a_shared_submodel() {
             .concat(),
         )
     };
-    for (extra, regions) in [(&[][..], 3), (&["--region-splits", "0"][..], 2)] {
+    for (extra, regions) in [(&["--region-splits", "2"][..], 3), (&[][..], 2)] {
         let out = run(extra);
         assert!(
             out.status.success(),

@@ -76,13 +76,16 @@ pub struct ArxConfig {
     /// The weight gamma of the partition penalty in the refinement's relabelling (default 10;
     /// > 0).
     pub refinement_gamma: f64,
-    /// Regions that share a submodel (default 2; 0 = off): before the partition, up to this many
-    /// times, a mode whose observations the fitted partition misclassifies on more than 10 % is
-    /// split into two convex pieces (2-means of its regressors), each with its own region and a
-    /// copy of the submodel refitted on it, when that at least halves the partition's training
+    /// Regions that share a submodel (default 0 = off; 2 is a good value when one submodel may
+    /// hold regions on both sides of another): before the partition, up to this many times,
+    /// while the fitted partition misclassifies more than 5 % of the labels, a mode is split
+    /// into two convex pieces (2-means of its regressors), each with its own region and a copy
+    /// of the submodel refitted on it, when another mode lies between the pieces, the submodel
+    /// explains both alike, and the split at least halves the partition's training
     /// misclassification. The model then has more regions (and submodels) than the `s` selected;
-    /// [`ArxReport::region_parent`] says which selected submodel each came from. See
-    /// `docs/pwarx.md`.
+    /// [`ArxReport::region_parent`] says which selected submodel each came from. Off by default:
+    /// on data with gross outliers and no outlier cost the mislabelled rows can pass these tests
+    /// (measured on `fixtures/pwarx/pwarx_1d_outliers`). See `docs/pwarx.md`.
     pub max_region_splits: usize,
     /// Largest `N * T` for which the loss matrix is stored densely (default 25 000 000, i.e.
     /// 200 MB); above it the selection runs matrix-free through
@@ -106,7 +109,7 @@ impl Default for ArxConfig {
             refinement_patience: 3,
             refinement_iterations: 30,
             refinement_gamma: 10.0,
-            max_region_splits: 2,
+            max_region_splits: 0,
             dense_loss_limit: 25_000_000,
         }
     }
@@ -322,9 +325,22 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
         let rows: Vec<usize> = (0..t).filter(|&i| labels_now[i].is_some()).collect();
         let labels: Vec<usize> = rows.iter().map(|&i| labels_now[i].unwrap_or(0)).collect();
         let x = reg.matrix.select(ndarray::Axis(0), &rows);
+        let loss: Vec<f64> = rows
+            .iter()
+            .zip(&labels)
+            .map(|(&i, &l)| {
+                observation_loss(
+                    thetas[l].view(),
+                    reg.matrix.row(i),
+                    reg.targets.row(i),
+                    config.loss,
+                )
+            })
+            .collect();
         if let Some(split) = crate::split::split_regions(
             x.view(),
             &labels,
+            &loss,
             s,
             &config.svm,
             config.max_region_splits,

@@ -8,8 +8,13 @@
 //! than [`SPLIT_THRESHOLD`] of the observations, each mode in turn (the most misclassified
 //! first) has its observations divided by 2-means (in standardized regressor coordinates) and
 //! the partition is fitted again with one region more; the first split that at least halves the
-//! training misclassification (and lowers it by at least one point) is kept. The new region's
-//! submodel starts as a copy of its parent's and is refitted on its own piece.
+//! training misclassification (and lowers it by at least one point) is kept, provided another
+//! mode's observations lie between the two pieces (the nearest observation to a point on the
+//! segment between their centroids belongs to another mode) and the mode's submodel explains
+//! both pieces alike: the median loss of each piece under it is at
+//! most [`PIECE_LOSS_RATIO`] times the other's (a cluster of rows whose regressors hold gross
+//! outliers is far away and badly explained, and is not a region of the same dynamics). The new
+//! region's submodel starts as a copy of its parent's and is refitted on its own piece.
 
 use ndarray::{Array1, ArrayView2};
 use pwa_partition::{SvmConfig, fit_partition};
@@ -18,6 +23,10 @@ use crate::error::IdentError;
 
 /// Splits are tried while the partition's training misclassification exceeds this fraction.
 pub const SPLIT_THRESHOLD: f64 = 0.05;
+
+/// A split is kept only if neither piece's median loss under the mode's submodel exceeds this
+/// multiple of the other's.
+pub const PIECE_LOSS_RATIO: f64 = 4.0;
 
 /// The result of [`split_regions`].
 pub(crate) struct Split {
@@ -29,11 +38,13 @@ pub(crate) struct Split {
 }
 
 /// Splits modes into convex pieces (module docs), at most `max_splits` times. `x` holds the
-/// rows to partition, `labels` their modes in `0..s`, `min_points` the fewest observations a
-/// piece needs (to refit its submodel). Returns `None` when no split was kept.
+/// rows to partition, `labels` their modes in `0..s`, `loss` each row's loss under its mode's
+/// submodel, `min_points` the fewest observations a piece needs (to refit its submodel).
+/// Returns `None` when no split was kept.
 pub(crate) fn split_regions(
     x: ArrayView2<f64>,
     labels: &[usize],
+    loss: &[f64],
     s: usize,
     svm: &SvmConfig,
     max_splits: usize,
@@ -81,6 +92,22 @@ pub(crate) fn split_regions(
             if n_second < min_points || rows.len() - n_second < min_points {
                 continue;
             }
+            let piece_median = |second_piece: bool| {
+                median(
+                    rows.iter()
+                        .zip(&second)
+                        .filter(|(_, b)| **b == second_piece)
+                        .map(|(&r, _)| loss[r])
+                        .collect(),
+                )
+            };
+            let (la, lb) = (piece_median(false), piece_median(true));
+            if !(la <= PIECE_LOSS_RATIO * lb && lb <= PIECE_LOSS_RATIO * la) {
+                continue;
+            }
+            if !another_mode_between(x, &labels, &rows, &second, &scale, j) {
+                continue;
+            }
             let mut trial = labels.clone();
             for (&r, &b) in rows.iter().zip(&second) {
                 if b {
@@ -101,6 +128,62 @@ pub(crate) fn split_regions(
         break;
     }
     Ok(kept_any.then_some(Split { labels, parent }))
+}
+
+/// Whether another mode's observations lie between the two pieces: of 9 points evenly spaced
+/// strictly between the pieces' centroids (standardized coordinates), one has as its nearest
+/// observation one of another mode than `mode`. This is what makes a mode non-convex; a mode
+/// whose pieces touch is one convex region and is not split.
+fn another_mode_between(
+    x: ArrayView2<f64>,
+    labels: &[usize],
+    rows: &[usize],
+    second: &[bool],
+    scale: &Array1<f64>,
+    mode: usize,
+) -> bool {
+    let d = x.ncols();
+    let centroid = |which: bool| {
+        let members: Vec<usize> = rows
+            .iter()
+            .zip(second)
+            .filter(|(_, s)| **s == which)
+            .map(|(&r, _)| r)
+            .collect();
+        (0..d)
+            .map(|c| {
+                members.iter().map(|&r| x[[r, c]] / scale[c]).sum::<f64>() / members.len() as f64
+            })
+            .collect::<Vec<f64>>()
+    };
+    let (a, b) = (centroid(false), centroid(true));
+    (1..10).any(|k| {
+        let f = k as f64 / 10.0;
+        let p: Vec<f64> = (0..d).map(|c| a[c] + f * (b[c] - a[c])).collect();
+        let nearest = (0..x.nrows()).min_by(|&r, &q| {
+            let dist = |r: usize| {
+                (0..d)
+                    .map(|c| (x[[r, c]] / scale[c] - p[c]).powi(2))
+                    .sum::<f64>()
+            };
+            dist(r).total_cmp(&dist(q))
+        });
+        nearest.is_some_and(|r| labels[r] != mode)
+    })
+}
+
+/// The median of `v` (NaN for an empty `v`).
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
 }
 
 /// Standard deviation of each column of `x` (1 where it is zero or not finite).

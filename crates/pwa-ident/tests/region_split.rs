@@ -95,14 +95,14 @@ fn convex_modes_are_not_split() {
     };
     let data = pwa_core::load_csv(&path, &spec).unwrap();
     let config = ArxConfig::new(RegressorSpec::new(1, 0, 1), 3);
-    let (with, r1) = fit(&data, &config);
-    let (without, _) = fit(
+    let (with, r1) = fit(
         &data,
         &ArxConfig {
-            max_region_splits: 0,
-            ..config
+            max_region_splits: 2,
+            ..config.clone()
         },
     );
+    let (without, _) = fit(&data, &config);
     assert_eq!(r1.region_parent, vec![0, 1, 2]);
     assert_eq!(with, without);
 }

@@ -192,7 +192,7 @@ class PwarxRegressor(RegressorMixin, _ModelEstimator):
     of that many regressors as candidate centres; ``dt`` is the sample period (seconds);
     ``gap`` and ``solver`` go to the selection; ``refine_passes``, ``relabel_by_partition`` and
     ``region_splits`` (``--region-splits``: at most that many modes that no convex region holds
-    are split into convex pieces, so ``n_modes_`` can exceed ``modes``; 0 = off) to the pipeline
+    are split into convex pieces, so ``n_modes_`` can exceed ``modes``; default 0 = off) to the pipeline
     (``pwa_ident::arx::ArxConfig``).
 
     Fitted attributes: ``model_`` (:class:`Model`, JSON-compatible with the command line),
@@ -221,7 +221,7 @@ class PwarxRegressor(RegressorMixin, _ModelEstimator):
         solver: str = "auto",
         refine_passes: int = 1,
         relabel_by_partition: bool = True,
-        region_splits: int = 2,
+        region_splits: int = 0,
     ) -> None:
         self.modes = modes
         self.na = na
