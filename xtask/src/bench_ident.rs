@@ -493,11 +493,18 @@ fn run_hopper(
     else {
         unreachable!()
     };
+    // Another mass on the same spring and damper (the stiffness and the damping coefficient of
+    // the nominal 1 kg hopper): the frequency scales by 1 / sqrt(m) and the damping ratio too.
+    // (With frequency and ratio fixed, the generator's force being a multiple of the weight,
+    // the motion would not depend on the mass at all.)
+    let nominal = HopperParams::default();
+    let scale = (nominal.mass_kg / mass).sqrt();
     let params = HopperParams {
         restitution,
-        damping_ratio: damping,
+        damping_ratio: damping * scale,
+        natural_frequency_hz: nominal.natural_frequency_hz * scale,
         mass_kg: mass,
-        ..HopperParams::default()
+        ..nominal
     };
     let base = DataConfig::default();
     let cfg = |s: u64| DataConfig {
