@@ -330,6 +330,14 @@ fn flag_of(setting: &str) -> Option<&'static str> {
     })
 }
 
+/// [`name_option`] for an error that may hold an [`IdentError`].
+fn name_any(err: anyhow::Error, args: &IdentifyArgs) -> anyhow::Error {
+    match err.downcast::<IdentError>() {
+        Ok(e) => name_option(e, args),
+        Err(e) => e,
+    }
+}
+
 /// Names the option an identification error is about, when there is one: `invalid --modes:
 /// ...`. `args` tells which options were given: an error about a default the user did not
 /// set says so instead of naming the setting as if it had been passed.
@@ -483,18 +491,12 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<usize> {
         });
         let columns = data_columns(&args, data.dt());
         return crate::path::identify_order(&args, &data, Pipeline::Arx(config), &orders, columns)
-            .map_err(|e| match e.downcast::<IdentError>() {
-                Ok(e) => name_option(e, &args),
-                Err(e) => e,
-            });
+            .map_err(|e| name_any(e, &args));
     }
     if let crate::path::ModesArg::Auto(max) = args.modes {
         let columns = data_columns(&args, data.dt());
         return crate::path::identify_auto(&args, &data, Pipeline::Arx(config), max, columns)
-            .map_err(|e| match e.downcast::<IdentError>() {
-                Ok(e) => name_option(e, &args),
-                Err(e) => e,
-            });
+            .map_err(|e| name_any(e, &args));
     }
     let (model, report) = identify(&data, &config).map_err(|e| name_option(e, &args))?;
     let model = model.with_data(data_columns(&args, data.dt()))?;
@@ -592,18 +594,12 @@ fn run_ss(args: &IdentifyArgs, spec: &CsvSpec) -> anyhow::Result<usize> {
         let orders: Vec<Order> = (1..=order_arg.max_or(4)).map(Order::State).collect();
         let columns = data_columns(args, data.dt());
         return crate::path::identify_order(args, &data, Pipeline::Ss(config), &orders, columns)
-            .map_err(|e| match e.downcast::<IdentError>() {
-                Ok(e) => name_option(e, args),
-                Err(e) => e,
-            });
+            .map_err(|e| name_any(e, args));
     }
     if let crate::path::ModesArg::Auto(max) = args.modes {
         let columns = data_columns(args, data.dt());
         return crate::path::identify_auto(args, &data, Pipeline::Ss(config), max, columns)
-            .map_err(|e| match e.downcast::<IdentError>() {
-                Ok(e) => name_option(e, args),
-                Err(e) => e,
-            });
+            .map_err(|e| name_any(e, args));
     }
     let (model, report) = identify_ss(&data, &config).map_err(|e| name_option(e, args))?;
     let n_modes = model.n_modes();

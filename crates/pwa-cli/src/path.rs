@@ -201,19 +201,12 @@ pub fn identify_auto(
     } else {
         model.with_data(columns)?.to_json_string()
     };
-    let mut files: Vec<(&'static str, &Path, Vec<u8>)> =
-        vec![("-o", args.output.as_path(), main.into_bytes())];
-    if let Some(p) = &args.report {
-        let json = serde_json::json!({ "modes_path": &path, "report": &report });
-        files.push((
-            "--report",
-            p,
-            serde_json::to_string_pretty(&json)?.into_bytes(),
-        ));
-    }
-    if let Some(p) = &args.assignment {
-        files.push(("--assignment", p, assignment_of(&report)?.into_bytes()));
-    }
+    let files = output_files(
+        args,
+        main,
+        serde_json::json!({ "modes_path": &path, "report": &report }),
+        &report,
+    )?;
     // The plot is drawn to a temporary PNG beside its target (plotters writes a file) and
     // renamed after the other outputs are in place.
     let plot = match &args.table.plot {
@@ -231,11 +224,7 @@ pub fn identify_auto(
         }
         _ => None,
     };
-    let refs: Vec<(&'static str, &Path, &[u8])> = files
-        .iter()
-        .map(|(f, p, b)| (*f, *p, b.as_slice()))
-        .collect();
-    if let Err(e) = crate::output::write_all(&refs) {
+    if let Err(e) = write_files(&files) {
         if let Some((tmp, _)) = &plot {
             let _ = std::fs::remove_file(tmp);
         }
@@ -244,11 +233,7 @@ pub fn identify_auto(
     if let Some((tmp, p)) = plot {
         std::fs::rename(&tmp, p).with_context(|| format!("--plot {}: writing", p.display()))?;
     }
-    let mut warnings = crate::warn(&path.warnings);
-    warnings += crate::warn(match &report {
-        PipelineReport::Arx(r) => &r.warnings,
-        PipelineReport::Ss(r) => &r.warnings,
-    });
+    let warnings = print_warnings(&path.warnings, &report);
     eprintln!(
         "pwa identify: --modes auto:{max} chose s = {} ({}, {} folds, {} candidates; path \
          {:.2} s)",
@@ -304,29 +289,14 @@ pub fn identify_order(
     }
     eprint!("{table}");
     let main = model.with_data(columns)?.to_json_string();
-    let mut files: Vec<(&'static str, &Path, Vec<u8>)> =
-        vec![("-o", args.output.as_path(), main.into_bytes())];
-    if let Some(p) = &args.report {
-        let json = serde_json::json!({ "order_path": &path, "report": &report });
-        files.push((
-            "--report",
-            p,
-            serde_json::to_string_pretty(&json)?.into_bytes(),
-        ));
-    }
-    if let Some(p) = &args.assignment {
-        files.push(("--assignment", p, assignment_of(&report)?.into_bytes()));
-    }
-    let refs: Vec<(&'static str, &Path, &[u8])> = files
-        .iter()
-        .map(|(f, p, b)| (*f, *p, b.as_slice()))
-        .collect();
-    crate::output::write_all(&refs)?;
-    let mut warnings = crate::warn(&path.warnings);
-    warnings += crate::warn(match &report {
-        PipelineReport::Arx(r) => &r.warnings,
-        PipelineReport::Ss(r) => &r.warnings,
-    });
+    let files = output_files(
+        args,
+        main,
+        serde_json::json!({ "order_path": &path, "report": &report }),
+        &report,
+    )?;
+    write_files(&files)?;
+    let warnings = print_warnings(&path.warnings, &report);
     eprintln!(
         "pwa identify: chose {} at s = {} ({}, {} folds{}; {:.2} s)",
         path.chosen,
@@ -342,6 +312,47 @@ pub fn identify_order(
         path.seconds
     );
     Ok(warnings)
+}
+
+/// The outputs of an identification with a path: `-o` (`main`), `--report` (`report_json`)
+/// and `--assignment` (from `report`), as the options ask.
+fn output_files<'a>(
+    args: &'a crate::identify::IdentifyArgs,
+    main: String,
+    report_json: serde_json::Value,
+    report: &PipelineReport,
+) -> anyhow::Result<Vec<(&'static str, &'a Path, Vec<u8>)>> {
+    let mut files = vec![("-o", args.output.as_path(), main.into_bytes())];
+    if let Some(p) = &args.report {
+        let json = serde_json::to_string_pretty(&report_json)?;
+        files.push(("--report", p.as_path(), json.into_bytes()));
+    }
+    if let Some(p) = &args.assignment {
+        files.push((
+            "--assignment",
+            p.as_path(),
+            assignment_of(report)?.into_bytes(),
+        ));
+    }
+    Ok(files)
+}
+
+/// [`crate::output::write_all`] on owned contents.
+fn write_files(files: &[(&'static str, &Path, Vec<u8>)]) -> anyhow::Result<()> {
+    let refs: Vec<(&'static str, &Path, &[u8])> = files
+        .iter()
+        .map(|(f, p, b)| (*f, *p, b.as_slice()))
+        .collect();
+    crate::output::write_all(&refs)
+}
+
+/// Prints the path's warnings and the identification's; returns how many.
+fn print_warnings(path: &[String], report: &PipelineReport) -> usize {
+    crate::warn(path)
+        + crate::warn(match report {
+            PipelineReport::Arx(r) => &r.warnings,
+            PipelineReport::Ss(r) => &r.warnings,
+        })
 }
 
 /// The assignment CSV of a pipeline report.

@@ -270,7 +270,7 @@ pub fn fit_candidates(
 }
 
 /// Column standard deviations (population), 1 for a (numerically) constant column.
-fn column_scales(r: ArrayView2<f64>) -> Vec<f64> {
+pub(crate) fn column_scales(r: ArrayView2<f64>) -> Vec<f64> {
     let (t, m) = r.dim();
     (0..m)
         .map(|j| {

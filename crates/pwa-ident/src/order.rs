@@ -10,8 +10,9 @@
 //!   data (its criterion, and the model returned) and on each validation fold
 //!   ([`crate::structure`]'s folds, errors and standard errors).
 //! * Choice: the least validation error `e*` with standard error `se*`; the chosen order is the
-//!   first of the list whose error is at most `e* + se_factor se*`. With one trial the least BIC
-//!   (a warning says so).
+//!   first of the list whose error is at most `e* + se_factor se*` (the rule of the modes path,
+//!   one implementation). With one trial, or when no validation fit succeeded, the least BIC
+//!   (a warning says so for one trial).
 //! * State-space form: [`OrderPath::singular_values`] is the median over the segments of
 //!   `sigma_i / sigma_1` of the PO-MOESP block (`crate::subspace::SubspaceFit::singular_values`)
 //!   and [`OrderPath::gap_order`] the `n` with the largest ratio `sigma_n / sigma_(n+1)` among
@@ -39,8 +40,8 @@ use serde::{Deserialize, Serialize};
 use crate::IdentError;
 use crate::ss::{SsConfig, ss_candidates};
 use crate::structure::{
-    ChoiceRule, Pipeline, PipelineReport, StructureConfig, held_out_errors, mean_se, one_step_sse,
-    output_variances, parameters,
+    ChoiceRule, Pipeline, PipelineReport, Score, StructureConfig, held_out_errors, mean_se,
+    one_standard_error, one_step_sse, output_variances, parameters,
 };
 
 /// A model order tried by [`order_path`].
@@ -233,7 +234,21 @@ pub fn order_path(
     if full.iter().all(Option::is_none) {
         return Err(first_error.expect("every order failed, so one error was kept"));
     }
-    let (chosen_index, rule) = choose_order(&points, config.se_factor, trials < 2)?;
+    let scores: Vec<Score> = points
+        .iter()
+        .zip(&full)
+        .map(|(p, f)| Score {
+            error: p.validation_error,
+            se: p.validation_se,
+            fitted: f.is_some(),
+            criterion: p.criterion,
+        })
+        .collect();
+    let (chosen_index, rule) = one_standard_error(&scores, config.se_factor).ok_or_else(|| {
+        IdentError::Unidentifiable {
+            reason: "no order gave a model with finite one-step predictions".into(),
+        }
+    })?;
     let (singular_values, gap_order) = match pipeline {
         Pipeline::Ss(c) => singular_value_gap(data, c, orders),
         Pipeline::Arx(_) => (None, None),
@@ -256,38 +271,6 @@ pub fn order_path(
         model,
         report,
     })
-}
-
-/// The index of the chosen point (module docs).
-fn choose_order(
-    points: &[OrderPoint],
-    se_factor: f64,
-    one_trial: bool,
-) -> Result<(usize, ChoiceRule), IdentError> {
-    if one_trial {
-        return points
-            .iter()
-            .enumerate()
-            .filter_map(|(i, p)| p.criterion.map(|c| (i, c)))
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .map(|(i, _)| (i, ChoiceRule::Criterion))
-            .ok_or_else(|| IdentError::Unidentifiable {
-                reason: "no order gave a finite one-step prediction on the data".into(),
-            });
-    }
-    let best = points
-        .iter()
-        .filter_map(|p| Some((p.validation_error?, p.validation_se?)))
-        .min_by(|a, b| a.0.total_cmp(&b.0))
-        .ok_or_else(|| IdentError::Unidentifiable {
-            reason: "no order has a held-out error (every validation fit failed)".into(),
-        })?;
-    let limit = best.0 + se_factor * best.1;
-    let i = points
-        .iter()
-        .position(|p| p.validation_error.is_some_and(|e| e <= limit))
-        .expect("the best point is within its own limit");
-    Ok((i, ChoiceRule::OneStandardError))
 }
 
 /// Median over the segments of `sigma_i / sigma_1` at the largest state order tried whose

@@ -16,7 +16,7 @@
 //! outliers is far away and badly explained, and is not a region of the same dynamics). The new
 //! region's submodel starts as a copy of its parent's and is refitted on its own piece.
 
-use ndarray::{Array1, ArrayView2};
+use ndarray::ArrayView2;
 use pwa_partition::{SvmConfig, fit_partition};
 
 use crate::error::IdentError;
@@ -57,7 +57,7 @@ pub(crate) fn split_regions(
     let mut parent: Vec<usize> = (0..s).collect();
     let fit = fit_partition(x, &labels, s, svm)?;
     let (mut mis, mut wrong) = (fit.training_misclassification, fit.misclassified);
-    let scale = column_scales(x);
+    let scale = crate::candidates::column_scales(x);
     let mut kept_any = false;
     'splits: for _ in 0..max_splits {
         if mis <= SPLIT_THRESHOLD {
@@ -139,7 +139,7 @@ fn another_mode_between(
     labels: &[usize],
     rows: &[usize],
     second: &[bool],
-    scale: &Array1<f64>,
+    scale: &[f64],
     mode: usize,
 ) -> bool {
     let d = x.ncols();
@@ -186,23 +186,12 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-/// Standard deviation of each column of `x` (1 where it is zero or not finite).
-fn column_scales(x: ArrayView2<f64>) -> Array1<f64> {
-    let n = x.nrows().max(1) as f64;
-    Array1::from_iter(x.columns().into_iter().map(|c| {
-        let mean = c.sum() / n;
-        let var = c.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
-        let sd = var.sqrt();
-        if sd.is_finite() && sd > 0.0 { sd } else { 1.0 }
-    }))
-}
-
 /// 2-means of the rows `rows` of `x` (columns divided by `scale`), deterministic: the first
 /// centre is the row farthest from the rows' mean, the second the row farthest from the first;
 /// then Lloyd's iterations until the labels stop changing (at most 50). Returns, per row,
 /// whether it belongs to the second cluster, or `None` when the rows are fewer than two or all
 /// equal.
-fn two_means(x: ArrayView2<f64>, rows: &[usize], scale: &Array1<f64>) -> Option<Vec<bool>> {
+fn two_means(x: ArrayView2<f64>, rows: &[usize], scale: &[f64]) -> Option<Vec<bool>> {
     if rows.len() < 2 {
         return None;
     }
@@ -271,7 +260,8 @@ mod tests {
             }
         });
         let rows: Vec<usize> = (0..20).collect();
-        let second = two_means(x.view(), &rows, &column_scales(x.view())).unwrap();
+        let second =
+            two_means(x.view(), &rows, &crate::candidates::column_scales(x.view())).unwrap();
         assert!((0..10).all(|i| second[i] != second[10]));
         assert!((0..10).all(|i| second[i] == second[0]));
         assert!((10..20).all(|i| second[i] == second[10]));
@@ -281,6 +271,6 @@ mod tests {
     fn equal_rows_are_not_split() {
         let x = Array2::from_elem((5, 2), 1.5);
         let rows: Vec<usize> = (0..5).collect();
-        assert!(two_means(x.view(), &rows, &column_scales(x.view())).is_none());
+        assert!(two_means(x.view(), &rows, &crate::candidates::column_scales(x.view())).is_none());
     }
 }

@@ -497,28 +497,57 @@ pub fn modes_path(
 /// The suggested `s`: the one-standard-error rule on the validation errors, or (none
 /// available) the least criterion.
 fn choose(points: &[ModesPoint], se_factor: f64) -> Result<(usize, ChoiceRule), IdentError> {
-    let best = points
+    let scores: Vec<Score> = points
         .iter()
-        .filter_map(|p| Some((p.validation_error?, p.validation_se?, p.modes)))
-        .min_by(|a, b| a.0.total_cmp(&b.0));
-    if let Some((err, se, _)) = best {
-        let limit = err + se_factor * se;
-        let s = points
-            .iter()
-            .find(|p| p.validation_error.is_some_and(|e| e <= limit) && p.fitted_modes.is_some())
-            .map(|p| p.modes);
-        if let Some(s) = s {
-            return Ok((s, ChoiceRule::OneStandardError));
-        }
-    }
-    points
-        .iter()
-        .filter_map(|p| Some((p.criterion?, p.modes)))
-        .min_by(|a, b| a.0.total_cmp(&b.0))
-        .map(|(_, s)| (s, ChoiceRule::Criterion))
+        .map(|p| Score {
+            error: p.validation_error,
+            se: p.validation_se,
+            fitted: p.fitted_modes.is_some(),
+            criterion: p.criterion,
+        })
+        .collect();
+    one_standard_error(&scores, se_factor)
+        .map(|(i, rule)| (points[i].modes, rule))
         .ok_or_else(|| IdentError::Unidentifiable {
             reason: "no s of the path gave a model with finite one-step predictions".into(),
         })
+}
+
+/// What the choice of [`one_standard_error`] reads of one candidate (an `s`, or an order).
+pub(crate) struct Score {
+    /// Held-out error and its standard error.
+    pub error: Option<f64>,
+    /// Standard error of `error`.
+    pub se: Option<f64>,
+    /// Whether the fit on all the data succeeded.
+    pub fitted: bool,
+    /// Information criterion of that fit.
+    pub criterion: Option<f64>,
+}
+
+/// The index of the first candidate (the simplest first) whose held-out error is within
+/// `se_factor` standard errors of the least, among those fitted on all the data; when no
+/// candidate has a held-out error, the least criterion. `None` when neither exists.
+pub(crate) fn one_standard_error(scores: &[Score], se_factor: f64) -> Option<(usize, ChoiceRule)> {
+    let best = scores
+        .iter()
+        .filter_map(|p| Some((p.error?, p.se?)))
+        .min_by(|a, b| a.0.total_cmp(&b.0));
+    if let Some((err, se)) = best {
+        let limit = err + se_factor * se;
+        if let Some(i) = scores
+            .iter()
+            .position(|p| p.error.is_some_and(|e| e <= limit) && p.fitted)
+        {
+            return Some((i, ChoiceRule::OneStandardError));
+        }
+    }
+    scores
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| Some((p.criterion?, i)))
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, i)| (i, ChoiceRule::Criterion))
 }
 
 /// A seeded PWARX data set for the structure benchmark and tests: `modes` regions of the input
