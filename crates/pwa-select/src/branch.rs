@@ -10,10 +10,13 @@
 //! largest `y`) and, when that beats it, by the swap local search. Lagrangian reduced-cost
 //! fixing at every node: with the node's dual point, forcing a candidate in (out) changes the
 //! bound by a closed-form amount; when that alone reaches the cutoff the candidate is fixed out
-//! (in) for the whole subtree. See `docs/selection.md`.
+//! (in) for the whole subtree. With few modes (`CHAIN_MAX_MODES`) the root branches on the
+//! candidates one by one instead (child `i`: the `i`-th by gain in, the earlier ones out), and a
+//! node with one mode left is solved exactly by one pass. See `docs/selection.md`.
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use crate::colgen::{self, LpRun, Node, RoundCounts};
@@ -56,6 +59,18 @@ struct Open {
     active: Vec<usize>,
     y: Vec<f64>,
     solved: Option<LpRun>,
+    /// A child of a chain branching (`CHAIN_MAX_MODES`) and its position `i` in the chain:
+    /// the chain's fixed-out candidates and `order[..i]` are fixed out too (`order[i]` is in
+    /// `ones`). Shared by all children.
+    chain: Option<(Rc<Chain>, usize)>,
+}
+
+/// The candidates of a chain branching, shared by its children.
+struct Chain {
+    /// Fixed out at the parent (sorted).
+    zeros: Vec<usize>,
+    /// The free candidates, by decreasing gain.
+    order: Vec<usize>,
 }
 
 impl PartialEq for Open {
@@ -78,6 +93,14 @@ impl Ord for Open {
             .then(o.seq.cmp(&self.seq))
     }
 }
+
+/// At the root, with at most this many modes, the search branches on the candidates one by one
+/// ("chain" branching): child `i` fixes the `i`-th free candidate (by decreasing gain at the
+/// root's dual point) in and every earlier one out, so the children partition the selections
+/// that contain a free candidate. Fixing a candidate in tightens the LP far more than fixing one
+/// out where `s` is small (a third of the budget is spent), and most children are pruned by
+/// their LP at once.
+const CHAIN_MAX_MODES: usize = 4;
 
 /// The least bound that lets a node be pruned against the incumbent cost `ub`.
 fn cutoff(ub: f64, tol: f64) -> f64 {
@@ -106,6 +129,38 @@ fn reduced_cost_fixing(node: &Node, g: &[f64], q: f64, cut: f64) -> (Vec<usize>,
         }
     }
     (zeros, ones)
+}
+
+/// Bounds of the children of a chain branching at the root, at its dual point (gains `g`,
+/// `sv = sum_t v'_t`): child `i` fixes `order[i]` and `ones` in and `order[..i]` out, so a
+/// selection in it costs at least `sv - g(ones) - g_{order[i]} - (the s - |ones| - 1 largest
+/// gains after i)` (weak duality: `F(S) >= sv - sum_{k in S} g_k`, and `order` is by decreasing
+/// gain, so those are the next ones). The bounds are non-decreasing in `i`; the children from
+/// the first whose bound reaches `cut` on are left out (pruned), so this returns the bounds of
+/// those kept.
+fn chain_bounds(
+    g: &[f64],
+    sv: f64,
+    ones: &[usize],
+    order: &[usize],
+    s: usize,
+    cut: f64,
+) -> Vec<f64> {
+    let base = sv - ones.iter().map(|&k| g[k]).sum::<f64>();
+    let rest = s - ones.len() - 1;
+    let mut out = Vec::new();
+    for i in 0..order.len() {
+        let next: f64 = order[i + 1..order.len().min(i + 1 + rest)]
+            .iter()
+            .map(|&k| g[k])
+            .sum();
+        let b = base - g[order[i]] - next;
+        if b >= cut {
+            break;
+        }
+        out.push(b);
+    }
+    out
 }
 
 /// The subproblem of an open node.
@@ -164,6 +219,7 @@ pub(crate) fn search(
         active: Vec::new(),
         y: Vec::new(),
         solved: Some(root),
+        chain: None,
     });
     let mut nodes = 0;
     let mut stop = Stop::Proved;
@@ -186,10 +242,44 @@ pub(crate) fn search(
             break;
         }
         nodes += 1;
-        let node = node_of(src, cfg, &open.zeros, &open.ones);
+        let open_zeros = match &open.chain {
+            Some((chain, i)) => union(&union(&open.zeros, &chain.zeros), &chain.order[..*i]),
+            None => open.zeros.clone(),
+        };
+        let node = node_of(src, cfg, &open_zeros, &open.ones);
         if node.s == 0 {
             // A leaf: the fixed-in candidates are the solution.
             let leaf = IntegerState::new(src, open.ones.clone(), rho);
+            if leaf.cost < st.cost {
+                st = leaf;
+            }
+            continue;
+        }
+        if node.s == 1 && open.solved.is_none() {
+            // One candidate left to choose: the node is solved exactly by one pass (the best
+            // free candidate under the caps of the fixed-in ones; adding one never costs more).
+            let mut out = vec![0.0; src.n()];
+            let caps = node.caps.as_deref();
+            let base = rho.unwrap_or(f64::INFINITY);
+            src.pass(1, &mut out, |k, row, o| {
+                o[0] = if node.fixed[k] {
+                    f64::INFINITY
+                } else {
+                    match caps {
+                        Some(c) => row.iter().zip(c).map(|(&l, &c)| l.min(c)).sum(),
+                        None => row.iter().map(|&l| l.min(base)).sum(),
+                    }
+                };
+            });
+            *passes += 1;
+            let best = (0..src.n())
+                .filter(|&k| !node.fixed[k])
+                .min_by(|&a, &b| out[a].total_cmp(&out[b]).then(a.cmp(&b)));
+            let leaf = IntegerState::new(
+                src,
+                union(&node.ones, &best.into_iter().collect::<Vec<_>>()),
+                rho,
+            );
             if leaf.cost < st.cost {
                 st = leaf;
             }
@@ -259,8 +349,35 @@ pub(crate) fn search(
             continue;
         }
         let (zeros, ones) = reduced_cost_fixing(&node, &run.gains, run.bound, cut);
-        let zeros = union(&open.zeros, &zeros);
+        let zeros = union(&open_zeros, &zeros);
         let ones = union(&open.ones, &ones);
+        if open.depth == 0 && s <= CHAIN_MAX_MODES && ones.len() < s {
+            // Chain branching over the free candidates, by decreasing gain at the root's dual
+            // point (its children's bounds there end the chain where they reach `cut`).
+            let g = &run.gains;
+            let mut order: Vec<usize> = (0..src.n())
+                .filter(|k| zeros.binary_search(k).is_err() && ones.binary_search(k).is_err())
+                .collect();
+            order.sort_by(|&p, &r| g[r].total_cmp(&g[p]).then(p.cmp(&r)));
+            let sv: f64 = run.v.iter().sum();
+            let bounds = chain_bounds(g, sv, &ones, &order, s, cut);
+            let chain = Rc::new(Chain { zeros, order });
+            for (i, b) in bounds.into_iter().enumerate() {
+                seq += 1;
+                heap.push(Open {
+                    bound: b.max(bound),
+                    depth: 1,
+                    seq,
+                    zeros: Vec::new(),
+                    ones: union(&ones, &[chain.order[i]]),
+                    active: run.active.clone(),
+                    y: run.y.clone(),
+                    solved: None,
+                    chain: Some((Rc::clone(&chain), i)),
+                });
+            }
+            continue;
+        }
         // Branch on the free candidate whose y is closest to 1/2 (ties: the lowest index); if
         // the LP point is integral (its certificate fell short), on the largest y.
         let free = |k: &usize| zeros.binary_search(k).is_err() && ones.binary_search(k).is_err();
@@ -311,6 +428,7 @@ pub(crate) fn search(
                 active: run.active.clone(),
                 y: run.y.clone(),
                 solved: None,
+                chain: None,
             });
         }
     }
@@ -337,8 +455,66 @@ mod tests {
     use proptest::prelude::*;
     use rand::{Rng, SeedableRng};
 
+    /// `{0, 1, 4}` losses (`n x t`), a random dual point `v` and its gains.
+    fn random_case(seed: u64, n: usize, t: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let loss: Vec<f64> = (0..n * t)
+            .map(|_| [0.0, 1.0, 4.0][r.random_range(0..3)])
+            .collect();
+        let v: Vec<f64> = (0..t).map(|_| r.random_range(0.0..5.0)).collect();
+        let g: Vec<f64> = (0..n)
+            .map(|k| (0..t).map(|j| (v[j] - loss[k * t + j]).max(0.0)).sum())
+            .collect();
+        (loss, v, g)
+    }
+
+    /// The cost of selecting `set` (no outlier cost).
+    fn brute_cost(loss: &[f64], t: usize, set: &[usize]) -> f64 {
+        (0..t)
+            .map(|j| {
+                set.iter()
+                    .map(|&k| loss[k * t + j])
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .sum()
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// The chain's child bounds are sound: for any dual point, every selection (at most `s`
+        /// candidates) that contains the fixed-in ones and some chain candidate belongs to the
+        /// child of its first chain candidate, and costs at least that child's bound, or at
+        /// least the cutoff when that child was left out (brute force over all subsets).
+        #[test]
+        fn chain_bounds_are_sound(seed in 0u64..1_000_000, n in 2usize..8, t in 1usize..10,
+                                  s in 1usize..4, n_ones in 0usize..3, margin in 0.0f64..3.0) {
+            let s = s.min(n);
+            let n_ones = n_ones.min(s - 1);
+            let (loss, v, g) = random_case(seed, n, t);
+            let sv: f64 = v.iter().sum();
+            let ones: Vec<usize> = (0..n_ones).collect();
+            let mut order: Vec<usize> = (n_ones..n).collect();
+            order.sort_by(|&p, &q| g[q].total_cmp(&g[p]).then(p.cmp(&q)));
+            let mut sorted = g.clone();
+            sorted.sort_by(|a, b| b.total_cmp(a));
+            let cut = sv - sorted[..s].iter().sum::<f64>() + margin;
+            let bounds = chain_bounds(&g, sv, &ones, &order, s, cut);
+            for w in bounds.windows(2) {
+                prop_assert!(w[0] <= w[1]);
+            }
+            let cost = |set: &[usize]| brute_cost(&loss, t, set);
+            for mask in 1u32..(1 << n) {
+                let set: Vec<usize> = (0..n).filter(|&k| mask & (1 << k) != 0).collect();
+                if set.len() > s || ones.iter().any(|k| !set.contains(k)) {
+                    continue;
+                }
+                let Some(i) = order.iter().position(|k| set.contains(k)) else { continue };
+                let c = cost(&set);
+                let need = bounds.get(i).copied().unwrap_or(cut);
+                prop_assert!(c >= need - 1e-9, "set {set:?} costs {c} < {need} (child {i})");
+            }
+        }
 
         /// Reduced-cost fixing is sound: for any dual point `v` and any cutoff, every integer
         /// solution (at most `s` candidates) that contains a candidate fixed out, or misses one
@@ -346,24 +522,15 @@ mod tests {
         #[test]
         fn reduced_cost_fixing_is_sound(seed in 0u64..1_000_000, n in 2usize..8, t in 1usize..10,
                                         s in 1usize..4, margin in 0.0f64..2.0) {
-            let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             let s = s.min(n);
-            let loss: Vec<f64> = (0..n * t).map(|_| [0.0, 1.0, 4.0][r.random_range(0..3)]).collect();
-            let v: Vec<f64> = (0..t).map(|_| r.random_range(0.0..5.0)).collect();
-            let g: Vec<f64> = (0..n)
-                .map(|k| (0..t).map(|j| (v[j] - loss[k * t + j]).max(0.0)).sum())
-                .collect();
+            let (loss, v, g) = random_case(seed, n, t);
             let mut sorted = g.clone();
             sorted.sort_by(|a, b| b.total_cmp(a));
             let q = v.iter().sum::<f64>() - sorted[..s].iter().sum::<f64>();
             let cut = q + margin;
             let node = Node::root(n, s);
             let (zeros, ones) = reduced_cost_fixing(&node, &g, q, cut);
-            let cost = |set: &[usize]| -> f64 {
-                (0..t)
-                    .map(|j| set.iter().map(|&k| loss[k * t + j]).fold(f64::INFINITY, f64::min))
-                    .sum()
-            };
+            let cost = |set: &[usize]| brute_cost(&loss, t, set);
             for mask in 1u32..(1 << n) {
                 let set: Vec<usize> = (0..n).filter(|&k| mask & (1 << k) != 0).collect();
                 if set.len() > s {

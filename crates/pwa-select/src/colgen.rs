@@ -131,11 +131,7 @@ pub(crate) fn node_bound(
     if let Some(rho) = rho {
         v.iter_mut().for_each(|x| *x = x.min(rho));
     }
-    source::gains(src, v, g);
-    g.iter_mut()
-        .zip(&node.fixed)
-        .filter(|(_, f)| **f)
-        .for_each(|(x, _)| *x = 0.0);
+    source::gains_free(src, v, &node.fixed, g);
     v.iter().sum::<f64>() - source::top_sum(g, node.s, scratch)
 }
 

@@ -108,6 +108,22 @@ pub(crate) fn gains(src: &Source<'_>, v: &[f64], out: &mut [f64]) {
     });
 }
 
+/// [`gains`] for the candidates not `fixed` (0 for fixed ones, whose rows are not read when the
+/// matrix is dense).
+pub(crate) fn gains_free(src: &Source<'_>, v: &[f64], fixed: &[bool], out: &mut [f64]) {
+    src.pass(1, out, |k, row, o| {
+        if fixed[k] {
+            o[0] = 0.0;
+            return;
+        }
+        let mut acc = 0.0;
+        for (&l, &vt) in row.iter().zip(v) {
+            acc += (vt - l).max(0.0);
+        }
+        o[0] = acc;
+    });
+}
+
 /// Sum of the `s` largest entries of `g` (all of them if `s >= len`), in a fixed order.
 pub(crate) fn top_sum(g: &[f64], s: usize, scratch: &mut Vec<f64>) -> f64 {
     scratch.clear();
