@@ -227,12 +227,14 @@ fn cpu_time() -> f64 {
         .unwrap_or(f64::NAN)
 }
 
-fn reset_peak() {
+/// Resets the peak resident set size of this process (Linux >= 4.0).
+pub(crate) fn reset_peak() {
     // Writing 5 to clear_refs resets the peak resident set size (VmHWM), Linux >= 4.0.
     let _ = std::fs::write("/proc/self/clear_refs", "5");
 }
 
-fn peak_mib() -> f64 {
+/// The peak resident set size of this process since the last [`reset_peak`], MiB.
+pub(crate) fn peak_mib() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {

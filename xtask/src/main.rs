@@ -4,10 +4,12 @@
 //! - `bench-select`, `bench-sim`, `bench-adjoint`: side-by-side benchmarks that print ratios.
 //! - `bench-ident`: identification scored on generated test splits, worst case over seeds.
 //! - `bench-structure`: how often the path over the number of modes chooses the true s.
+//! - `bench-candidates`: the PWARX pipeline at many samples, candidate settings side by side.
 
 use clap::{Parser, Subcommand};
 
 mod bench_adjoint;
+mod bench_candidates;
 mod bench_ident;
 mod bench_select;
 mod bench_sim;
@@ -36,6 +38,8 @@ enum Task {
     BenchIdent(bench_ident::Args),
     /// How often the path over the number of modes chooses the true s, and its time.
     BenchStructure(bench_structure::Args),
+    /// The PWARX pipeline at many samples: candidate settings side by side (time, memory, model).
+    BenchCandidates(bench_candidates::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -46,5 +50,6 @@ fn main() -> anyhow::Result<()> {
         Task::BenchAdjoint(a) => bench_adjoint::run(a),
         Task::BenchIdent(a) => bench_ident::run(a),
         Task::BenchStructure(a) => bench_structure::run(a),
+        Task::BenchCandidates(a) => bench_candidates::run(a),
     }
 }

@@ -27,7 +27,7 @@ use pwa_select::{SelectConfig, Selection, select, select_matrix_free};
 use serde::{Deserialize, Serialize};
 
 use crate::IdentError;
-use crate::candidates::{CandidateConfig, fit_candidates, truncated_lstsq};
+use crate::candidates::{CandidateConfig, Sampling, fit_candidates, truncated_lstsq};
 use crate::loss::{CandidateLosses, LossKind, loss_matrix, observation_loss};
 
 /// Settings of [`identify`]; validated once before any work.
@@ -36,7 +36,8 @@ use crate::loss::{CandidateLosses, LossKind, loss_matrix, observation_loss};
 pub struct ArxConfig {
     /// Regressor orders (default `na = 1, nb = 0, nk = 0`: `r(t) = [y(t-1); u(t)]`, eq. 4).
     pub regressor: RegressorSpec,
-    /// Candidate generation (default: every regressor a centre, `c = 2 (m + 1)` neighbours).
+    /// Candidate generation (default: every regressor a centre, `c = 2 (m + 1)` neighbours,
+    /// most loss rows left out and priced: [`Sampling::Priced`]).
     pub candidates: CandidateConfig,
     /// Loss of the selection and of the refit (default [`LossKind::Squared`], the paper's).
     pub loss: LossKind,
@@ -194,8 +195,13 @@ pub struct StageTimings {
 pub struct ArxReport {
     /// The selection (indices into the candidates, assignment, certificate).
     pub selection: Selection,
-    /// Number of candidates `N`.
+    /// Number of candidates `N` (of the certified selection LP).
     pub n_candidates: usize,
+    /// Candidates whose loss rows were computed: `N` unless [`Sampling::Priced`] left some
+    /// out (they were priced by the LP's duals and would not enter).
+    pub candidates_in_lp: usize,
+    /// Pricing rounds of [`Sampling::Priced`] (0 when every row was computed).
+    pub pricing_rounds: usize,
     /// Neighbour count `c` used.
     pub neighbours: usize,
     /// Observation index of the centre of each mode's selected candidate (a split region's is
@@ -257,7 +263,40 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
     timings.candidates = t0.elapsed().as_secs_f64();
 
     let t0 = Instant::now();
-    let selection = if cands.len().saturating_mul(t) <= config.dense_loss_limit {
+    // Sampling::Priced above its threshold: the loss rows of a few candidates, the others
+    // priced by the LP's duals (crate::priced); all rows if that does not certify in memory.
+    let priced = match config.candidates.sampling {
+        Sampling::Priced {
+            threshold,
+            initial,
+            per_round,
+        } if t > threshold && t > initial => {
+            crate::loss::check_inputs(
+                cands.thetas.view(),
+                reg.matrix.view(),
+                reg.targets.view(),
+                config.loss,
+            )?;
+            crate::priced::select_priced(
+                cands.thetas.view(),
+                reg.matrix.view(),
+                reg.targets.view(),
+                config.loss,
+                &config.select,
+                initial,
+                per_round,
+                (config.dense_loss_limit / t.max(1)).max(initial),
+            )?
+        }
+        _ => None,
+    };
+    let (candidates_in_lp, pricing_rounds) = priced
+        .as_ref()
+        .map_or((cands.len(), 0), |p| (p.rows, p.rounds));
+    let selection = if let Some(p) = priced {
+        timings.selection = t0.elapsed().as_secs_f64();
+        p.selection
+    } else if cands.len().saturating_mul(t) <= config.dense_loss_limit {
         let loss = loss_matrix(&cands, reg.matrix.view(), reg.targets.view(), config.loss)?;
         timings.loss = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
@@ -515,6 +554,8 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
     let report = ArxReport {
         assignment_loss,
         n_candidates: cands.len(),
+        candidates_in_lp,
+        pricing_rounds,
         neighbours: cands.neighbours,
         selected_centres,
         region_parent: parent,

@@ -44,6 +44,23 @@ use crate::IdentError;
 pub enum Sampling {
     /// Every regressor is a centre: `N = T`.
     All,
+    /// Every regressor is a centre, as [`Sampling::All`]: the same candidates and the same
+    /// certified selection LP, but [`crate::arx::identify`] with more than `threshold`
+    /// observations computes the loss rows of only `initial` evenly spaced candidates at first;
+    /// the others are priced with the LP's duals (their reduced costs), at most `per_round` of
+    /// those whose reduced cost is negative enter per round, and the LP is solved again, warm,
+    /// until none would enter, which certifies the bound over every candidate (see
+    /// `docs/pwarx.md`). The default ([`Sampling::PRICED_DEFAULT`]). With `T <= threshold` it
+    /// is [`Sampling::All`] exactly. Other users of [`CandidateConfig`] (the structure search)
+    /// treat it as [`Sampling::All`].
+    Priced {
+        /// Up to this many observations every loss row is computed (as [`Sampling::All`]).
+        threshold: usize,
+        /// Candidates whose loss rows are computed at the start, at least 1.
+        initial: usize,
+        /// Most candidates entering per pricing round, at least 1.
+        per_round: usize,
+    },
     /// Every `step`-th regressor (observations `0, step, 2 step, ...`): `N = ceil(T / step)`.
     Every {
         /// Spacing between centres, at least 1.
@@ -59,6 +76,16 @@ pub enum Sampling {
     },
 }
 
+impl Sampling {
+    /// The default: [`Sampling::Priced`] with `threshold = 2000`, `initial = 300`,
+    /// `per_round = 400` (measured in `docs/pwarx.md`).
+    pub const PRICED_DEFAULT: Sampling = Sampling::Priced {
+        threshold: 2000,
+        initial: 300,
+        per_round: 400,
+    };
+}
+
 /// Settings of the candidate generation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -68,7 +95,8 @@ pub struct CandidateConfig {
     /// parameter besides the centre), and twice that averages noise while staying local enough
     /// that most neighbourhoods lie in one region. Must satisfy `m + 1 <= c <= T - 1`.
     pub neighbours: Option<usize>,
-    /// Which regressors are centres. Default [`Sampling::All`].
+    /// Which regressors are centres. Default [`Sampling::PRICED_DEFAULT`]: every regressor,
+    /// most loss rows priced instead of computed above 2000 observations.
     pub sampling: Sampling,
     /// Relative singular-value cut-off of the local least-squares fits. Default `1e-10`.
     pub rank_tolerance: f64,
@@ -78,7 +106,7 @@ impl Default for CandidateConfig {
     fn default() -> Self {
         Self {
             neighbours: None,
-            sampling: Sampling::All,
+            sampling: Sampling::PRICED_DEFAULT,
             rank_tolerance: 1e-10,
         }
     }
@@ -121,6 +149,22 @@ impl CandidateConfig {
         }
         match self.sampling {
             Sampling::All => {}
+            Sampling::Priced {
+                initial, per_round, ..
+            } => {
+                if initial == 0 {
+                    return Err(IdentError::InvalidSetting {
+                        name: "sampling.initial",
+                        reason: "must be at least 1".into(),
+                    });
+                }
+                if per_round == 0 {
+                    return Err(IdentError::InvalidSetting {
+                        name: "sampling.per_round",
+                        reason: "must be at least 1".into(),
+                    });
+                }
+            }
             Sampling::Every { step } => {
                 if step == 0 {
                     return Err(IdentError::InvalidSetting {
@@ -146,7 +190,7 @@ impl CandidateConfig {
     /// The centre indices for `t` observations (assumes a validated config).
     pub fn centres(&self, t: usize) -> Vec<usize> {
         match self.sampling {
-            Sampling::All => (0..t).collect(),
+            Sampling::All | Sampling::Priced { .. } => (0..t).collect(),
             Sampling::Every { step } => (0..t).step_by(step.max(1)).collect(),
             Sampling::Random { count, seed } => {
                 let mut rng = ChaCha8Rng::seed_from_u64(seed);

@@ -41,6 +41,7 @@ pub mod candidates;
 pub mod error;
 pub mod loss;
 pub mod order;
+mod priced;
 pub mod score;
 mod split;
 pub mod ss;

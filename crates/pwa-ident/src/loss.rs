@@ -112,7 +112,7 @@ pub fn loss_matrix(
     Ok(out)
 }
 
-fn check_inputs(
+pub(crate) fn check_inputs(
     thetas: ArrayView3<f64>,
     regressors: ArrayView2<f64>,
     targets: ArrayView2<f64>,

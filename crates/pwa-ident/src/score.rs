@@ -17,6 +17,24 @@ use pwa_core::StateSpaceSubmodel;
 use crate::error::IdentError;
 use crate::subspace::eigenvalues;
 
+/// Whether two labellings of the same observations are equal up to the numbering of their
+/// modes (a one-to-one map of labels; outliers, `None`, only match outliers). Two selections of
+/// equal fits at different candidate indices number their modes differently.
+pub fn same_labelling(a: &[Option<usize>], b: &[Option<usize>]) -> bool {
+    if a.len() != b.len() {
+        return false;
+    }
+    let mut ab: std::collections::HashMap<usize, usize> = std::collections::HashMap::new();
+    let mut ba: std::collections::HashMap<usize, usize> = std::collections::HashMap::new();
+    a.iter().zip(b).all(|(x, y)| match (x, y) {
+        (None, None) => true,
+        (Some(x), Some(y)) => {
+            *ab.entry(*x).or_insert(*y) == *y && *ba.entry(*y).or_insert(*x) == *x
+        }
+        _ => false,
+    })
+}
+
 /// The distinct true labels, sorted: column j of [`label_counts`] counts label `labels[j]`
 /// (ranks, so that a label of any size allocates nothing up to it).
 fn true_labels(truth: &[usize]) -> Vec<usize> {

@@ -14,9 +14,10 @@
 
 use ndarray::{Array2, ArrayView2};
 
-use crate::solve::solve_with_dual;
+use crate::colgen::rel;
+use crate::solve::solve_with_dual_warm;
 use crate::source::{self, Source};
-use crate::{SelectConfig, SelectError, Selection};
+use crate::{SelectConfig, SelectError, SelectStatus, Selection};
 
 /// What a [`CandidateGenerator`] is asked for.
 #[derive(Debug)]
@@ -73,6 +74,17 @@ pub struct GeneratedSelection {
 /// rows). Errors as [`crate::select`]; a non-finite generated loss is reported as
 /// [`SelectError::NonFiniteLoss`] of the combined matrix (rows `N..`). Rows beyond the count
 /// returned are ignored, and fewer than `count * T` values end the generation.
+///
+/// Each LP after the first is warm-started from the previous selection. While candidates
+/// enter, the LPs are solved without the branch-and-bound; once none enters, the
+/// branch-and-bound runs (if the LP bound does not prove the integer solution already, and
+/// `integer_time_limit > 0`) and the generator is asked once more under its duals. When the
+/// generator certifies the omitted candidates, `integer_bound` is also lowered, if needed, to
+/// `q + lam - g_max` (the Lagrangian bound of the LP with any one omitted candidate forced
+/// in, `g_max` the generator's bound on their gains), so that it bounds every integer solution
+/// over every candidate the generator could make; the status is then `Optimal` only if the
+/// gap is still within the tolerance, else `IntegerLimit` (after a branch-and-bound) or
+/// `LpOptimal`.
 pub fn select_with_generator(
     initial: ArrayView2<'_, f64>,
     generator: &mut dyn CandidateGenerator,
@@ -87,12 +99,26 @@ pub fn select_with_generator(
     lp_only.integer_time_limit = 0.0;
     let mut rounds = 0;
     let mut buf = Vec::new();
-    loop {
+    let mut warm: Vec<usize> = Vec::new();
+    // Once no candidate enters the LP: the branch-and-bound's turn (asked once).
+    let mut integer_phase = false;
+    let (selection, v) = loop {
         let n = all.len() / t.max(1);
         let view = ArrayView2::from_shape((n, t), &all).expect("rows of length T");
-        let (sel, v) = solve_with_dual(Source::Dense(view), &lp_only)?;
+        let phase_cfg = if integer_phase { config } else { &lp_only };
+        let (sel, v) = solve_with_dual_warm(Source::Dense(view), phase_cfg, &warm)?;
+        // The branch-and-bound would not run on this LP (proved by its bound, or turned off):
+        // the LP-only solve is the final one.
+        let final_now = integer_phase
+            || sel.status == SelectStatus::Optimal
+            || config.integer_time_limit == 0.0;
         if rounds >= max_rounds || per_round == 0 {
-            break;
+            if final_now {
+                break (sel, v);
+            }
+            integer_phase = true;
+            warm.clone_from(&sel.selected);
+            continue;
         }
         let (threshold, served, _) = pricing(view, &sel, &v, config);
         buf.clear();
@@ -109,22 +135,51 @@ pub fn select_with_generator(
             .checked_mul(t)
             .filter(|&l| added > 0 && l <= buf.len())
         else {
-            break;
+            if final_now {
+                break (sel, v);
+            }
+            integer_phase = true;
+            warm.clone_from(&sel.selected);
+            continue;
         };
         all.extend_from_slice(&buf[..len]);
-    }
+        warm.clone_from(&sel.selected);
+    };
     let n = all.len() / t.max(1);
     let view = ArrayView2::from_shape((n, t), &all).expect("rows of length T");
-    let (selection, v) = solve_with_dual(Source::Dense(view), config)?;
+    let mut selection = selection;
     let (threshold, _, q) = pricing(view, &selection, &v, config);
     // The reported bound must be the one of `v` (not, e.g., the trivial bound of the
     // candidates present), and no omitted candidate may enter the top `s` under `v`.
+    let omitted = generator.omitted_gain_bound(&v);
     let bound_covers_omitted = selection.lower_bound <= q + 1e-9 * q.abs().max(1e-12)
-        && generator
-            .omitted_gain_bound(&v)
-            // Up to rounding, as column generation prices (a gain 2 ulps above the threshold
-            // is the same candidate's gain summed in another order).
-            .is_some_and(|g| g <= threshold + 1e-12 * threshold.abs().max(1e-300));
+        // Up to rounding, as column generation prices (a gain 2 ulps above the threshold
+        // is the same candidate's gain summed in another order).
+        && omitted.is_some_and(|g| g <= threshold + 1e-12 * threshold.abs().max(1e-300));
+    if bound_covers_omitted && let Some(g) = omitted {
+        // An integer solution with an omitted candidate k costs at least q + lam - g_k (the
+        // bound of v with y_k = 1: k takes a place of the top s); one without is bounded by
+        // the branch-and-bound over the candidates present.
+        let forced = q + threshold - g.min(threshold);
+        if forced < selection.integer_bound {
+            selection.integer_bound = forced.max(selection.lower_bound);
+            selection.gap = rel(
+                selection.integer_cost - selection.integer_bound,
+                selection.integer_cost,
+            );
+            // The LP's status stands; an integer proof over the candidates present that the
+            // omitted ones undo is the branch-and-bound's limit (or no search at all).
+            selection.status = if selection.gap <= config.gap_tolerance {
+                SelectStatus::Optimal
+            } else if selection.status == SelectStatus::GapNotReached {
+                SelectStatus::GapNotReached
+            } else if selection.nodes > 0 {
+                SelectStatus::IntegerLimit
+            } else {
+                SelectStatus::LpOptimal
+            };
+        }
+    }
     let generated =
         Array2::from_shape_vec((n - n0, t), all[n0 * t..].to_vec()).expect("rows of length T");
     Ok(GeneratedSelection {
