@@ -16,7 +16,10 @@ use pwa_core::RegressorSpec;
 use pwa_ident::arx::{ArxConfig, identify};
 use pwa_ident::order::{Order, order_path};
 use pwa_ident::ss::{SsConfig, identify_ss};
-use pwa_ident::structure::{ChoiceRule, Pipeline, StructureConfig, modes_path, structure_arx_data};
+use pwa_ident::structure::{
+    ChoiceRule, ModesPoint, Pipeline, StructureConfig, SwitchIntervals, modes_path,
+    structure_arx_data,
+};
 use pwa_ident::synth::{SsSpec, ss_data};
 
 /// Arguments of `bench-structure`.
@@ -55,6 +58,13 @@ pub struct Args {
     /// PWARX family: `ArxConfig::max_region_splits` of every fit (default: the library's).
     #[arg(long)]
     region_splits: Option<usize>,
+    /// Leave out the held-out intervals that hold a switch of any state-space partition
+    /// (`SwitchIntervals::Exclude`; default `Auto`: only of a state-only partition).
+    #[arg(long)]
+    exclude_switches: bool,
+    /// PWARX family: `CandidateConfig::neighbours` of every fit (default: the library's).
+    #[arg(long)]
+    neighbours: Option<usize>,
     /// Print every point of each path (s, cost, validation error and its standard error).
     #[arg(long)]
     verbose: bool,
@@ -74,6 +84,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let cfg = StructureConfig {
         max_modes: args.max_modes,
         folds: args.folds,
+        switch_intervals: switch_intervals(&args),
         ..StructureConfig::default()
     };
     let spec = RegressorSpec::new(1, 0, 1);
@@ -81,6 +92,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let mut c = ArxConfig::new(spec, s);
         if let Some(n) = args.region_splits {
             c.max_region_splits = n;
+        }
+        if let Some(n) = args.neighbours {
+            c.candidates.neighbours = Some(n);
         }
         c
     };
@@ -93,12 +107,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.max_modes,
         args.folds
     );
-    println!("true  noise  seed  chosen  bic  rule        path s   fit s   ratio  order");
+    println!(
+        "true  noise  seed  chosen  bic  all-iv  paired  rule        path s   fit s   ratio  order"
+    );
     // Per noise level: (sets, chosen right, BIC right, ratios, orders right).
-    let mut summary: Vec<(f64, usize, usize, usize, Vec<f64>, usize)> = args
+    type Row = (f64, usize, usize, usize, Vec<f64>, usize, usize, usize);
+    let mut summary: Vec<Row> = args
         .noise
         .iter()
-        .map(|&n| (n, 0, 0, 0, Vec::new(), 0))
+        .map(|&n| (n, 0, 0, 0, Vec::new(), 0, 0, 0))
         .collect();
     let grid: Vec<Order> = [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (2, 1)]
         .into_iter()
@@ -124,12 +141,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     for p in &out.path.points {
                         println!(
                             "      s = {}: cost {:.4e}, fitted modes {:?}, validation {:?} (se {:?}), \
+                             all intervals {:?} (se {:?}), switch intervals {}, per trial {:?}, \
                              failures {:?}",
                             p.modes,
                             p.cost,
                             p.fitted_modes,
                             p.validation_error,
                             p.validation_se,
+                            p.all_intervals_error,
+                            p.all_intervals_se,
+                            p.switch_intervals,
+                            p.trial_errors,
                             p.failures
                         );
                     }
@@ -152,10 +174,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 } else {
                     None
                 };
+                let all_iv = all_intervals_choice(&out.path.points);
+                let paired = paired_choice(&out.path.points);
                 println!(
-                    "{s_true:>4}  {noise:>5.2}  {set_seed:>4}  {:>6}  {bic:>3}  {rule:<10}  \
-                     {path:>6.1}  {fit:>6.2}  {:>6.1}  {}",
+                    "{s_true:>4}  {noise:>5.2}  {set_seed:>4}  {:>6}  {bic:>3}  {:>6}  {:>6}  \
+                     {rule:<10}  {path:>6.1}  {fit:>6.2}  {:>6.1}  {}",
                     out.path.chosen,
+                    all_iv.map_or("-".into(), |c| c.to_string()),
+                    paired.map_or("-".into(), |c| c.to_string()),
                     path / fit,
                     order.map_or("-".into(), |o| o.to_string())
                 );
@@ -166,10 +192,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 e.3 += usize::from(bic == s_true);
                 e.4.push(path / fit);
                 e.5 += usize::from(order == Some(Order::Arx { na: 1, nb: 0 }));
+                e.6 += usize::from(all_iv == Some(s_true));
+                e.7 += usize::from(paired == Some(s_true));
             }
         }
     }
-    for (noise, sets, right, bic, ratios, orders) in &mut summary {
+    for (noise, sets, right, bic, ratios, orders, all_iv, paired) in &mut summary {
         ratios.sort_by(f64::total_cmp);
         let median = ratios.get(ratios.len() / 2).copied().unwrap_or(f64::NAN);
         println!(
@@ -177,6 +205,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
              {bic}/{sets}; path / one fit at the true s: median {median:.1}x, worst {:.1}x",
             100.0 * *right as f64 / *sets as f64,
             ratios.last().copied().unwrap_or(f64::NAN)
+        );
+        println!(
+            "noise {noise:.2}: for comparison, the rule on every interval's error chose the true s \
+             in {all_iv}/{sets}, the paired rule in {paired}/{sets}"
         );
         if args.orders {
             println!(
@@ -193,6 +225,7 @@ fn run_ss(args: &Args) -> anyhow::Result<()> {
     let cfg = StructureConfig {
         max_modes: 4,
         folds: args.folds,
+        switch_intervals: switch_intervals(args),
         ..StructureConfig::default()
     };
     let base = SsConfig {
@@ -205,12 +238,15 @@ fn run_ss(args: &Args) -> anyhow::Result<()> {
          1..=4, order path n = 1..=4 at the true s, {} folds",
         args.ss_trials, args.ss_samples, base.segment, args.folds
     );
-    println!("true  noise  seed  chosen  path s   fit s   ratio  order  gap");
+    println!(
+        "true  noise  seed  chosen  all-iv  paired  switches  path s   fit s   ratio  order  gap"
+    );
     let orders: Vec<Order> = (1..=4).map(Order::State).collect();
-    let mut summary: Vec<(f64, usize, usize, usize, usize, Vec<f64>)> = args
+    type Row = (f64, usize, usize, usize, usize, Vec<f64>, usize, usize);
+    let mut summary: Vec<Row> = args
         .noise
         .iter()
-        .map(|&n| (n, 0, 0, 0, 0, Vec::new()))
+        .map(|&n| (n, 0, 0, 0, 0, Vec::new(), 0, 0))
         .collect();
     for s_true in [2usize, 3] {
         for (ni, &noise) in args.noise.iter().enumerate() {
@@ -244,10 +280,35 @@ fn run_ss(args: &Args) -> anyhow::Result<()> {
                     &cfg,
                 )?;
                 let ratio = out.path.seconds / fit;
+                if args.verbose {
+                    for p in &out.path.points {
+                        println!(
+                            "      s = {}: cost {:.4e}, validation {:?} (se {:?}), all intervals \
+                             {:?} (se {:?}), switch intervals {}, failures {:?}",
+                            p.modes,
+                            p.cost,
+                            p.validation_error,
+                            p.validation_se,
+                            p.all_intervals_error,
+                            p.all_intervals_se,
+                            p.switch_intervals,
+                            p.failures
+                        );
+                    }
+                }
+                let all_iv = all_intervals_choice(&out.path.points);
+                let paired = paired_choice(&out.path.points);
+                let switches = out
+                    .path
+                    .points
+                    .get(s_true - 1)
+                    .map_or(0, |p| p.switch_intervals);
                 println!(
-                    "{s_true:>4}  {noise:>5.2}  {set_seed:>4}  {:>6}  {:>6.1}  {fit:>6.2}  \
-                     {ratio:>6.1}  {:>5}  {:>3}",
+                    "{s_true:>4}  {noise:>5.2}  {set_seed:>4}  {:>6}  {:>6}  {:>6}  {switches:>8}  \
+                     {:>6.1}  {fit:>6.2}  {ratio:>6.1}  {:>5}  {:>3}",
                     out.path.chosen,
+                    all_iv.map_or("-".into(), |c| c.to_string()),
+                    paired.map_or("-".into(), |c| c.to_string()),
                     out.path.seconds,
                     o.path.chosen.to_string(),
                     o.path.gap_order.map_or("-".into(), |n| n.to_string())
@@ -259,10 +320,12 @@ fn run_ss(args: &Args) -> anyhow::Result<()> {
                 e.3 += usize::from(o.path.chosen == Order::State(2));
                 e.4 += usize::from(o.path.gap_order == Some(2));
                 e.5.push(ratio);
+                e.6 += usize::from(all_iv == Some(s_true));
+                e.7 += usize::from(paired == Some(s_true));
             }
         }
     }
-    for (noise, sets, right, order, gap, ratios) in &mut summary {
+    for (noise, sets, right, order, gap, ratios, all_iv, paired) in &mut summary {
         ratios.sort_by(f64::total_cmp);
         let pct = |k: usize| 100.0 * k as f64 / *sets as f64;
         println!(
@@ -274,6 +337,63 @@ fn run_ss(args: &Args) -> anyhow::Result<()> {
             ratios.get(ratios.len() / 2).copied().unwrap_or(f64::NAN),
             ratios.last().copied().unwrap_or(f64::NAN)
         );
+        println!(
+            "noise {noise:.2}: for comparison, the rule on every interval's error chose the true s \
+             in {all_iv}/{sets}, the paired rule in {paired}/{sets}"
+        );
     }
     Ok(())
+}
+
+fn switch_intervals(args: &Args) -> SwitchIntervals {
+    if args.exclude_switches {
+        SwitchIntervals::Exclude
+    } else {
+        SwitchIntervals::Auto
+    }
+}
+
+/// The choice of the one-standard-error rule on the errors over every sample interval
+/// (switches included: the rule before the switch intervals were left out), for comparison.
+fn all_intervals_choice(points: &[ModesPoint]) -> Option<usize> {
+    let best = points
+        .iter()
+        .filter_map(|p| Some((p.all_intervals_error?, p.all_intervals_se?)))
+        .min_by(|a, b| a.0.total_cmp(&b.0))?;
+    points
+        .iter()
+        .find(|p| {
+            p.fitted_modes.is_some() && p.all_intervals_error.is_some_and(|e| e <= best.0 + best.1)
+        })
+        .map(|p| p.modes)
+}
+
+/// A paired variant, for comparison: the smallest `s` whose per-trial differences to the `s` of
+/// least held-out error have a mean of at most one standard error of those differences.
+fn paired_choice(points: &[ModesPoint]) -> Option<usize> {
+    let best = points
+        .iter()
+        .filter(|p| p.validation_error.is_some())
+        .min_by(|a, b| {
+            a.validation_error
+                .unwrap_or(f64::INFINITY)
+                .total_cmp(&b.validation_error.unwrap_or(f64::INFINITY))
+        })?;
+    let b: Vec<f64> = best.trial_errors.iter().copied().collect::<Option<_>>()?;
+    points
+        .iter()
+        .find(|p| {
+            let Some(e) = p.trial_errors.iter().copied().collect::<Option<Vec<f64>>>() else {
+                return false;
+            };
+            if p.fitted_modes.is_none() || e.len() != b.len() || e.len() < 2 {
+                return false;
+            }
+            let d: Vec<f64> = e.iter().zip(&b).map(|(x, y)| x - y).collect();
+            let n = d.len() as f64;
+            let mean = d.iter().sum::<f64>() / n;
+            let var = d.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1.0);
+            mean <= (var / n).sqrt()
+        })
+        .map(|p| p.modes)
 }

@@ -372,9 +372,10 @@ fn assignment_of(report: &PipelineReport) -> anyhow::Result<String> {
 
 /// The table printed to stderr: one line per `s`.
 fn print_table(path: &ModesPath) -> String {
-    let mut out = String::from(
-        "   s  lambda range            cost          bound         validation (se)        BIC\n",
-    );
+    let mut out = String::from(concat!(
+        "   s  lambda range            cost          bound         validation (se)        ",
+        "BIC           all intervals (se)     switches\n"
+    ));
     let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4e}"));
     for p in &path.points {
         let range = p
@@ -385,13 +386,16 @@ fn print_table(path: &ModesPath) -> String {
         let mark = if p.modes == path.chosen { "*" } else { " " };
         let _ = writeln!(
             out,
-            "{mark}{:>3}  {range:<22}  {:<12.6e}  {:<12.6e}  {} ({})  {}",
+            "{mark}{:>3}  {range:<22}  {:<12.6e}  {:<12.6e}  {} ({})  {:<12}  {} ({})  {}",
             p.modes,
             p.cost,
             p.bound,
             opt(p.validation_error),
             opt(p.validation_se),
-            opt(p.criterion)
+            opt(p.criterion),
+            opt(p.all_intervals_error),
+            opt(p.all_intervals_se),
+            p.switch_intervals
         );
     }
     out

@@ -101,7 +101,8 @@ pub struct OrderPoint {
     pub training_error: Option<f64>,
     /// Its BIC (as in [`crate::structure`]).
     pub criterion: Option<f64>,
-    /// Mean held-out error over the trials (`None` with one trial or a failed fold).
+    /// Mean held-out error over the trials (each over its sample intervals without a switch,
+    /// as in [`crate::structure`]; `None` with one trial or a failed fold).
     pub validation_error: Option<f64>,
     /// Its standard error.
     pub validation_se: Option<f64>,
@@ -143,7 +144,8 @@ pub struct OrderChoice {
 }
 
 /// Tries `orders` (simplest first) with `pipeline` at its own number of modes and chooses one
-/// (module docs); `config.folds` and `config.se_factor` apply (`max_modes` does not).
+/// (module docs); `config.folds`, `config.se_factor` and `config.switch_intervals` apply
+/// (`max_modes` does not).
 ///
 /// Errors: no order, an order of the other form, a repeated order, invalid settings, and, when
 /// the identification on all the data fails at every order, the first order's error.
@@ -216,9 +218,15 @@ pub fn order_path(
         let (validation_error, validation_se) = if trials < 2 || fit.is_none() {
             (None, None)
         } else {
-            let (errs, fails) = held_out_errors(data, k, &p.clone().for_validation(), &var)?;
-            failures.extend(fails);
-            mean_se(&errs)
+            let mut h = held_out_errors(
+                data,
+                k,
+                &p.clone().for_validation(),
+                &var,
+                config.switch_intervals,
+            )?;
+            failures.append(&mut h.failures);
+            mean_se(&h.errors)
         };
         full.push(fit);
         points.push(OrderPoint {

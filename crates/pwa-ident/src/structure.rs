@@ -9,10 +9,15 @@
 //!   `i mod K`; a trial is never split). For every fold and every `s` the pipeline identifies
 //!   a model on the other folds' trials ([`crate::arx::identify`] or [`crate::identify_ss`],
 //!   unchanged) and predicts one step ahead on each held-out trial; a trial's error is its
-//!   mean squared one-step error over samples and outputs, each output divided by its variance
-//!   over all the data (so outputs of different scales weigh alike). `validation_error(s)` is
-//!   the mean over trials, `validation_se(s)` the standard error of that mean
-//!   (`sd / sqrt(trials)`).
+//!   mean squared one-step error over its sample intervals and outputs, each output divided by
+//!   its variance over all the data (so outputs of different scales weigh alike). With a
+//!   state-only partition ([`SwitchIntervals::Auto`]), the intervals whose two end states lie in
+//!   different regions of the fold model's partition are left out: a guard was crossed between
+//!   the samples, no mode describes the interval, and a spurious mode that averages over such
+//!   transitions would otherwise score better while fitting the modes worse (the hopper's third
+//!   mode, `docs/structure.md`). The error over every interval is reported beside it.
+//!   `validation_error(s)` is the mean over trials, `validation_se(s)` the standard error of
+//!   that mean (`sd / sqrt(trials)`).
 //! * Criterion (BIC): the model identified on all the data at `s`, its one-step residuals
 //!   normalized as above, `n ln(RSS / n) + k ln n` with `n` residuals and `k` parameters (the
 //!   submodels' entries plus `(s - 1)(d + 1)` for the partition's hyperplanes in dimension `d`).
@@ -169,6 +174,30 @@ pub struct StructureConfig {
     /// The tolerance of the choice in standard errors of the best validation error (default 1:
     /// the one-standard-error rule; finite, >= 0).
     pub se_factor: f64,
+    /// Which held-out sample intervals the validation error scores (default
+    /// [`SwitchIntervals::Auto`]).
+    pub switch_intervals: SwitchIntervals,
+}
+
+/// Which held-out sample intervals the validation error scores: a state-space interval
+/// `t -> t + 1` holds a switch when the states estimated at its two ends lie in different regions
+/// of the model's partition (with the input `u(t)` the zero-order hold keeps over the interval;
+/// see [`interval_errors`]). For a system sampled from continuous time such an interval holds a
+/// transition (a guard crossed between the samples) that no mode's dynamics describe, and a
+/// spurious mode that averages over transitions lowers its error while fitting the modes worse;
+/// for a discrete-time PWA system the interval is its first mode's, like any other.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SwitchIntervals {
+    /// Leave out the intervals holding a switch when the partition is on the state only
+    /// ([`pwa_core::PartitionDomain::StateOnly`]: guards on the state, the reading of a system
+    /// sampled from continuous time), score every interval otherwise. The default.
+    #[default]
+    Auto,
+    /// Leave out the intervals holding a switch of any state-space partition.
+    Exclude,
+    /// Score every interval.
+    Include,
 }
 
 impl Default for StructureConfig {
@@ -177,6 +206,7 @@ impl Default for StructureConfig {
             max_modes: 8,
             folds: 5,
             se_factor: 1.0,
+            switch_intervals: SwitchIntervals::Auto,
         }
     }
 }
@@ -236,10 +266,25 @@ pub struct ModesPoint {
     pub training_error: Option<f64>,
     /// Its information criterion (BIC, see the module docs).
     pub criterion: Option<f64>,
-    /// Mean held-out error over the trials; `None` with one trial or when a fold's fit failed.
+    /// Mean held-out error over the trials (each trial's over its sample intervals without a
+    /// switch of the fold model's partition); `None` with one trial or when a fold's fit failed.
     pub validation_error: Option<f64>,
     /// Standard error of `validation_error`.
     pub validation_se: Option<f64>,
+    /// Per trial, its held-out error (empty with one trial).
+    #[serde(default)]
+    pub trial_errors: Vec<Option<f64>>,
+    /// The mean held-out error over every sample interval, switches included (not used for
+    /// the choice; reported beside it).
+    #[serde(default)]
+    pub all_intervals_error: Option<f64>,
+    /// Standard error of `all_intervals_error`.
+    #[serde(default)]
+    pub all_intervals_se: Option<f64>,
+    /// Held-out sample intervals left out of `validation_error` because they hold a switch of
+    /// the fold model's partition (0 for PWARX).
+    #[serde(default)]
+    pub switch_intervals: usize,
     /// Why identifications at this `s` failed (fold, error), if any did.
     pub failures: Vec<String>,
 }
@@ -326,19 +371,98 @@ pub(crate) fn parameters(model: &PwaModel) -> usize {
     s * per_mode + s.saturating_sub(1) * (d + 1)
 }
 
+/// Normalized squared one-step errors of `model` on the one trial `one`, per predicted sample
+/// interval `t -> t + 1` (summed over the outputs, each divided by its variance `var`), and
+/// whether the interval holds a switch of the model's partition that `switches` leaves out.
+///
+/// A state-space interval holds a switch when the region of the state estimated at `t` and
+/// that of the state estimated at `t + 1` from the measured outputs, both with the input
+/// `u(t)` that the zero-order hold keeps over the interval, differ: the trajectory crossed a
+/// boundary of the model's partition inside the interval, where no single mode's dynamics
+/// describe it. PWARX intervals never do (the regressor `r(t)` decides the mode of `y(t)`).
+/// `None` when a prediction or a state estimate is not finite or there is nothing to predict.
+pub(crate) fn interval_errors(
+    model: &PwaModel,
+    one: &Dataset,
+    var: &[f64],
+    switches: SwitchIntervals,
+) -> Option<Vec<(f64, bool)>> {
+    let pred = model.predict_one_step(one).ok()?;
+    let mut rows: Vec<(f64, bool)> = pred
+        .outputs
+        .outer_iter()
+        .zip(pred.targets.outer_iter())
+        .map(|(p, t)| {
+            let e = p
+                .iter()
+                .zip(t.iter())
+                .enumerate()
+                .map(|(j, (a, b))| (a - b) * (a - b) / var[j])
+                .sum::<f64>();
+            (e, false)
+        })
+        .collect();
+    if let PwaModel::StateSpace(m) = model
+        && match switches {
+            SwitchIntervals::Auto => m.partition_domain == pwa_core::PartitionDomain::StateOnly,
+            SwitchIntervals::Exclude => true,
+            SwitchIntervals::Include => false,
+        }
+    {
+        let w = m
+            .estimate_window
+            .unwrap_or_else(|| pwa_core::min_window(m.n_states(), m.n_outputs()));
+        let obs = m
+            .observers(w, &pwa_core::estimate::output_weights(one))
+            .ok()?;
+        for (row, &(k, t1)) in rows.iter_mut().zip(&pred.origin) {
+            let tr = &one.trials()[k];
+            let (u, y) = (tr.u(), tr.y());
+            let t = t1 - 1;
+            let (here, _) = m.estimate_state(&obs, u, y, t + 1 - w, t).ok()?;
+            let (_, next) = m.estimate_state(&obs, u, y, t1 + 1 - w, t1).ok()?;
+            row.1 = m.mode(next.view(), u.row(t)) != here;
+        }
+    }
+    let finite = !rows.is_empty() && rows.iter().all(|r| r.0.is_finite());
+    finite.then_some(rows)
+}
+
+/// Trial-wise held-out one-step errors of one pipeline over its folds (see [`held_out_errors`]).
+pub(crate) struct HeldOut {
+    /// Per trial: the mean normalized squared one-step error over the sample intervals that
+    /// hold no switch of the fold model's partition (the validation error of the choice);
+    /// `None` where the fold's fit failed, a prediction is not finite, or every interval
+    /// switches.
+    pub errors: Vec<Option<f64>>,
+    /// Per trial: the same over every interval (switches included), reported beside it.
+    pub all_intervals: Vec<Option<f64>>,
+    /// Held-out intervals left out of `errors` because they hold a switch.
+    pub switch_intervals: usize,
+    /// Why fits or predictions failed (fold, reason).
+    pub failures: Vec<String>,
+}
+
 /// Trial-wise held-out one-step errors of `pipeline` over `k` folds (trial `i` in fold
-/// `i mod k`; never split): per trial, its mean normalized squared one-step error under the
-/// model identified on the other folds' trials (`None` where that fit failed or a prediction is
-/// not finite), and why those failed.
+/// `i mod k`; never split): per held-out trial, under the model identified on the other folds'
+/// trials, its mean normalized squared one-step error over the sample intervals without a
+/// switch of that model's partition that `switches` leaves out ([`interval_errors`]), and over
+/// all of its intervals.
 pub(crate) fn held_out_errors(
     data: &Dataset,
     k: usize,
     pipeline: &Pipeline,
     var: &[f64],
-) -> Result<(Vec<Option<f64>>, Vec<String>), IdentError> {
+    switches: SwitchIntervals,
+) -> Result<HeldOut, IdentError> {
     let trials = data.trials();
-    let mut errs = vec![None; trials.len()];
-    let mut failures = Vec::new();
+    let q = var.len().max(1) as f64;
+    let mut out = HeldOut {
+        errors: vec![None; trials.len()],
+        all_intervals: vec![None; trials.len()],
+        switch_intervals: 0,
+        failures: Vec::new(),
+    };
     for fold in 0..k {
         let train: Vec<Trial> = (0..trials.len())
             .filter(|i| i % k != fold)
@@ -349,16 +473,28 @@ pub(crate) fn held_out_errors(
             Ok((model, _)) => {
                 for i in (0..trials.len()).filter(|i| i % k == fold) {
                     let one = Dataset::new(vec![trials[i].clone()])?;
-                    errs[i] = one_step_sse(&model, &one, var).map(|(e, n)| e / n as f64);
-                    if errs[i].is_none() {
-                        failures.push(format!("fold {fold}: no finite prediction of trial {i}"));
+                    let Some(rows) = interval_errors(&model, &one, var, switches) else {
+                        out.failures
+                            .push(format!("fold {fold}: no finite prediction of trial {i}"));
+                        continue;
+                    };
+                    let total: f64 = rows.iter().map(|r| r.0).sum();
+                    out.all_intervals[i] = Some(total / (rows.len() as f64 * q));
+                    let kept: Vec<f64> = rows.iter().filter(|r| !r.1).map(|r| r.0).collect();
+                    out.switch_intervals += rows.len() - kept.len();
+                    if kept.is_empty() {
+                        out.failures.push(format!(
+                            "fold {fold}: every interval of trial {i} holds a switch"
+                        ));
+                    } else {
+                        out.errors[i] = Some(kept.iter().sum::<f64>() / (kept.len() as f64 * q));
                     }
                 }
             }
-            Err(e) => failures.push(format!("fold {fold}: {e}")),
+            Err(e) => out.failures.push(format!("fold {fold}: {e}")),
         }
     }
-    Ok((errs, failures))
+    Ok(out)
 }
 
 /// Mean of per-trial errors and its standard error `sd / sqrt(n)`; `None` when an error is
@@ -425,7 +561,7 @@ pub fn modes_path(
     let trials = data.trials();
     let k = config.folds.min(trials.len());
     let mut warnings = Vec::new();
-    let mut per_trial: Vec<Vec<Option<f64>>> = vec![vec![None; trials.len()]; max];
+    let mut held: Vec<Option<HeldOut>> = (0..max).map(|_| None).collect();
     if trials.len() < 2 {
         warnings.push(
             "one trial: no trial-wise validation is possible (trials are never split); s is \
@@ -434,10 +570,15 @@ pub fn modes_path(
         );
     } else {
         for s in 1..=max {
-            let (errs, fails) =
-                held_out_errors(data, k, &pipeline.with_modes(s).for_validation(), &var)?;
-            per_trial[s - 1] = errs;
-            failures[s - 1].extend(fails);
+            let mut h = held_out_errors(
+                data,
+                k,
+                &pipeline.with_modes(s).for_validation(),
+                &var,
+                config.switch_intervals,
+            )?;
+            failures[s - 1].append(&mut h.failures);
+            held[s - 1] = Some(h);
         }
     }
 
@@ -456,7 +597,14 @@ pub fn modes_path(
             },
             None => (None, None, None),
         };
-        let (validation_error, validation_se) = mean_se(&per_trial[s - 1]);
+        let h = held[s - 1].take();
+        let (validation_error, validation_se) =
+            h.as_ref().map_or((None, None), |h| mean_se(&h.errors));
+        let (all_intervals_error, all_intervals_se) = h
+            .as_ref()
+            .map_or((None, None), |h| mean_se(&h.all_intervals));
+        let switch_intervals = h.as_ref().map_or(0, |h| h.switch_intervals);
+        let trial_errors = h.map_or_else(Vec::new, |h| h.errors);
         points.push(ModesPoint {
             modes: s,
             cost: p.selection.integer_cost,
@@ -467,6 +615,10 @@ pub fn modes_path(
             criterion,
             validation_error,
             validation_se,
+            trial_errors,
+            all_intervals_error,
+            all_intervals_se,
+            switch_intervals,
             failures: std::mem::take(&mut failures[s - 1]),
         });
     }
@@ -644,4 +796,55 @@ pub fn structure_arx_data(
         .map(|(u, y, m)| Trial::new(u, y, 1.0, Some(m)))
         .collect::<Result<Vec<_>, _>>()?;
     Ok(Dataset::new(ts)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::{Array1, array};
+    use pwa_core::{Partition, PartitionDomain, PwaStateSpaceModel, StateSpaceSubmodel};
+
+    /// Two modes with the same dynamics `x+ = x / 2`, `y = x`, split at `x = 0` (state only): the
+    /// interval from 0.5 to -0.5 crosses the boundary, the others do not.
+    #[test]
+    fn an_interval_whose_end_points_lie_in_two_regions_holds_a_switch() {
+        let sub = StateSpaceSubmodel::new(
+            array![[0.5]],
+            array![[0.0]],
+            array![[1.0]],
+            array![[0.0]],
+            Array1::zeros(1),
+            Array1::zeros(1),
+        )
+        .unwrap();
+        let partition = Partition::new(array![[1.0], [-1.0]], array![0.0, 0.0]).unwrap();
+        let m = PwaStateSpaceModel::new(
+            vec![sub.clone(), sub],
+            partition,
+            PartitionDomain::StateOnly,
+        )
+        .unwrap();
+        let y = array![[1.0], [0.5], [-0.5], [-0.25]];
+        let trial = Trial::new(Array2::zeros((4, 1)), y, 1.0, None).unwrap();
+        let one = Dataset::new(vec![trial]).unwrap();
+        let flags = |m: &PwaStateSpaceModel, switches| {
+            interval_errors(&PwaModel::StateSpace(m.clone()), &one, &[1.0], switches).unwrap()
+        };
+        let rows = flags(&m, SwitchIntervals::Auto);
+        let switches: Vec<bool> = rows.iter().map(|r| r.1).collect();
+        assert_eq!(switches, [false, true, false]);
+        assert!(rows[0].0 < 1e-24 && rows[2].0 < 1e-24);
+        assert!((rows[1].0 - 0.75 * 0.75).abs() < 1e-12);
+        // Left in when asked to, and by default on an [x; u] partition.
+        assert!(flags(&m, SwitchIntervals::Include).iter().all(|r| !r.1));
+        let mut xu = m;
+        xu.partition = Partition::new(array![[1.0, 0.0], [-1.0, 0.0]], array![0.0, 0.0]).unwrap();
+        xu.partition_domain = PartitionDomain::StateInput;
+        assert!(flags(&xu, SwitchIntervals::Auto).iter().all(|r| !r.1));
+        let ex: Vec<bool> = flags(&xu, SwitchIntervals::Exclude)
+            .iter()
+            .map(|r| r.1)
+            .collect();
+        assert_eq!(ex, [false, true, false]);
+    }
 }

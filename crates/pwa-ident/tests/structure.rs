@@ -1,6 +1,7 @@
 //! The number of modes from data (`pwa_ident::structure`): the 3-mode PWARX fixture, a seeded
 //! 2-mode PWARX set and the 2-mode state-space fixture give their true `s`; the cost path is
-//! certified; one trial falls back to the criterion; bad budgets are named.
+//! certified; the held-out errors are per trial, over the intervals without a switch (all of a
+//! PWARX set's); one trial falls back to the criterion; bad budgets are named.
 
 use std::path::PathBuf;
 
@@ -58,6 +59,14 @@ fn check_path(path: &ModesPath, trials: usize) {
             p.validation_error.is_some(),
             trials > 1 && p.failures.is_empty()
         );
+        // The validation error is the mean of the per-trial errors; the error over every
+        // interval (switches included) is reported beside it.
+        if let Some(e) = p.validation_error {
+            assert_eq!(p.trial_errors.len(), trials);
+            let mean = p.trial_errors.iter().map(|e| e.unwrap()).sum::<f64>() / trials as f64;
+            assert!((mean - e).abs() <= 1e-12 * e.abs().max(1.0));
+            assert!(p.all_intervals_error.is_some());
+        }
     }
     // s = 1 is always reached by the priced program (the largest prices).
     assert!(
@@ -78,6 +87,11 @@ fn three_mode_fixture_gives_three() {
     // Fewer modes than the truth predict much worse held out.
     let e = |s: usize| out.path.points[s - 1].validation_error.unwrap();
     assert!(e(2) > 2.0 * e(3), "e(2) {} e(3) {}", e(2), e(3));
+    // A PWARX regressor decides the mode of its sample: no interval holds a switch.
+    for p in &out.path.points {
+        assert_eq!(p.switch_intervals, 0);
+        assert_eq!(p.all_intervals_error, p.validation_error);
+    }
 }
 
 #[test]
