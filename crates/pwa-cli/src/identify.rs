@@ -91,7 +91,8 @@ pub struct IdentifyArgs {
     #[arg(long, value_name = "C")]
     pub neighbours: Option<usize>,
     /// [io] Use a seeded random subset of this many regressors as candidate centres
-    /// [default: every regressor].
+    /// [default: every regressor a candidate; above 2000 regressors most loss rows are left
+    /// out and priced by the LP's duals, with the same certified optimum (docs/pwarx.md)].
     #[arg(long, value_name = "N")]
     pub candidates: Option<usize>,
     /// [io] Seed of the random candidate subset [default: 0].
