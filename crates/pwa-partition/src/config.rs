@@ -37,6 +37,14 @@ pub struct SvmConfig {
     /// Clarabel's absolute and relative duality-gap and feasibility tolerance, in
     /// `[1e-14, 1e-2]`. Default `1e-8`.
     pub tolerance: f64,
+    /// Above this many observations (rows of positive weight) the QP is solved exactly on a
+    /// working set: first on `working_set_size` evenly spaced rows, then grown by every row
+    /// whose margin constraint the working-set solution violates, until none is (the optimum of
+    /// the full QP, see `docs/partition.md`). At or below it, one solve on all rows.
+    /// `usize::MAX` switches the working set off. Default `4000`.
+    pub working_set_threshold: usize,
+    /// Rows of the first working set (>= 1). Default `2000`.
+    pub working_set_size: usize,
 }
 
 impl Default for SvmConfig {
@@ -48,6 +56,8 @@ impl Default for SvmConfig {
             polish_biases: true,
             max_iterations: 200,
             tolerance: 1e-8,
+            working_set_threshold: 4000,
+            working_set_size: 2000,
         }
     }
 }
@@ -83,6 +93,13 @@ impl SvmConfig {
                 reason: "must be in [1e-14, 1e-2]",
             });
         }
+        if self.working_set_size == 0 {
+            return Err(PartitionError::InvalidConfig {
+                parameter: "working_set_size",
+                value: self.working_set_size.to_string(),
+                reason: "must be >= 1",
+            });
+        }
         Ok(())
     }
 }
@@ -94,7 +111,7 @@ mod tests {
     #[test]
     fn default_is_valid_and_bad_values_are_named() {
         SvmConfig::default().validate().unwrap();
-        let cases: [(SvmConfig, &str); 6] = [
+        let cases: [(SvmConfig, &str); 7] = [
             (
                 SvmConfig {
                     c: 0.0,
@@ -122,6 +139,13 @@ mod tests {
                     ..Default::default()
                 },
                 "max_iterations",
+            ),
+            (
+                SvmConfig {
+                    working_set_size: 0,
+                    ..Default::default()
+                },
+                "working_set_size",
             ),
             (
                 SvmConfig {

@@ -196,11 +196,21 @@ pub(crate) fn fit_impl(
         n_regions,
         bias_regularization: config.bias_regularization,
     };
-    let sol = qp.solve(
-        config.max_iterations,
-        config.tolerance,
-        config.polish_biases,
-    )?;
+    let sol = if rows.len() > config.working_set_threshold && config.working_set_size < rows.len() {
+        let initial = initial_working_set(&sub_labels, n_regions, config.working_set_size);
+        qp.solve_working_set(
+            &initial,
+            config.max_iterations,
+            config.tolerance,
+            config.polish_biases,
+        )?
+    } else {
+        qp.solve(
+            config.max_iterations,
+            config.tolerance,
+            config.polish_biases,
+        )?
+    };
     let (w_user, b_user) = standardization.to_user(&sol.weights, &sol.biases);
     let partition = Partition::new(w_user, b_user)?;
     let misclassified: Vec<usize> = (0..t_len)
@@ -232,6 +242,29 @@ pub(crate) fn fit_impl(
         costs,
     };
     Ok((fit, Some(raw)))
+}
+
+/// The first working set of the large-T solve: `size` rows evenly spaced over the QP's rows,
+/// plus the first row of every label that they miss (so no region of the working set is empty
+/// unless it is empty in the data).
+fn initial_working_set(labels: &[usize], n_regions: usize, size: usize) -> Vec<usize> {
+    let n = labels.len();
+    let size = size.clamp(1, n);
+    let mut in_set = vec![false; n];
+    for k in 0..size {
+        in_set[k * n / size] = true;
+    }
+    let mut seen = vec![false; n_regions];
+    for (t, &y) in labels.iter().enumerate() {
+        seen[y] |= in_set[t];
+    }
+    for (t, &y) in labels.iter().enumerate() {
+        if !seen[y] {
+            seen[y] = true;
+            in_set[t] = true;
+        }
+    }
+    (0..n).filter(|&t| in_set[t]).collect()
 }
 
 /// The QP as solved (for KKT checks in tests).

@@ -58,6 +58,13 @@ pub(crate) struct QpSolution {
     pub dual_residual: f64,
     /// Clarabel's solve time of both stages (s).
     pub solve_time: f64,
+    /// Solves of the working-set method (stage-1 solves plus extra polish rounds); 0 for the
+    /// full solve.
+    #[cfg_attr(not(test), allow(dead_code))]
+    pub working_set_rounds: usize,
+    /// Rows in the final working set (all rows for the full solve).
+    #[cfg_attr(not(test), allow(dead_code))]
+    pub working_set_rows: usize,
 }
 
 /// A QP in Clarabel's form: `(P, q, A, rhs, cones)`.
@@ -311,13 +318,23 @@ impl Qp<'_> {
         Some((b, sol.iterations, sol.solve_time))
     }
 
-    /// Solves the QP with Clarabel (stage 1), then, if `polish`, polishes the biases (stage 2).
-    pub fn solve(
-        &self,
-        max_iterations: u32,
-        tolerance: f64,
-        polish: bool,
-    ) -> Result<QpSolution, PartitionError> {
+    /// Weighted hinge loss `sum_t c_t xi_t` at fixed margins and biases.
+    fn hinge(&self, margins: &Array2<f64>, biases: &Array1<f64>) -> f64 {
+        self.slacks(margins, biases)
+            .iter()
+            .zip(self.costs)
+            .map(|(x, c)| x * c)
+            .sum::<f64>()
+    }
+
+    /// The hinge-loss budget of the bias polish: the stage-1 hinge loss `H` plus `tol (1 + H)`.
+    fn polish_budget(&self, margins: &Array2<f64>, biases: &Array1<f64>, tolerance: f64) -> f64 {
+        let stage1_hinge = self.hinge(margins, biases);
+        stage1_hinge + tolerance * (1.0 + stage1_hinge)
+    }
+
+    /// Stage 1 alone: the QP solved by Clarabel, weights and biases moved to the exact gauge.
+    fn stage1(&self, max_iterations: u32, tolerance: f64) -> Result<Stage1, PartitionError> {
         let (t_len, d) = self.z.dim();
         let s = self.n_regions;
         let (p, q, a, rhs, cones) = self.assemble();
@@ -351,43 +368,6 @@ impl Qp<'_> {
         }
         let mean_b = biases.sum() / s as f64;
         biases -= mean_b;
-        let margins = self.weight_margins(&weights);
-        let hinge = |b: &Array1<f64>| {
-            self.slacks(&margins, b)
-                .iter()
-                .zip(self.costs)
-                .map(|(x, c)| x * c)
-                .sum::<f64>()
-        };
-        let stage1_hinge = hinge(&biases);
-        let budget = stage1_hinge + tolerance * (1.0 + stage1_hinge);
-        let mut iterations = sol.iterations;
-        let mut bias_polished = false;
-        let mut solve_time = sol.solve_time;
-        let polished = if polish {
-            self.polish_biases(&margins, budget, max_iterations, tolerance)
-        } else {
-            None
-        };
-        if let Some((b, it, time)) = polished {
-            solve_time += time;
-            // Accept only if it keeps the hinge loss within the budget (up to the solver's
-            // feasibility tolerance); otherwise keep the stage-1 biases.
-            if hinge(&b) <= budget + tolerance * (1.0 + budget) {
-                biases = b;
-                bias_polished = true;
-            }
-            iterations += it;
-        }
-        let slacks = self.slacks(&margins, &biases);
-        let kap = kappa(s);
-        let objective = 0.5 * kap * weights.iter().map(|v| v * v).sum::<f64>()
-            + 0.5 * kap * self.bias_regularization * biases.iter().map(|v| v * v).sum::<f64>()
-            + slacks
-                .iter()
-                .zip(self.costs)
-                .map(|(x, c)| x * c)
-                .sum::<f64>();
         let mut alpha = Array2::zeros((t_len, s));
         for t in 0..t_len {
             for j in 0..s {
@@ -396,19 +376,244 @@ impl Qp<'_> {
                 }
             }
         }
-        Ok(QpSolution {
+        Ok(Stage1 {
+            weights,
+            biases,
+            alpha,
+            status: sol.status,
+            iterations: sol.iterations,
+            solve_time: sol.solve_time,
+            dual_objective: sol.obj_val_dual,
+            primal_residual: sol.r_prim,
+            dual_residual: sol.r_dual,
+        })
+    }
+
+    /// The solution from a stage-1 point of this QP and, if stage 2 ran, its biases (with its
+    /// iterations and time): the polished biases are kept only if they keep this QP's hinge
+    /// loss within the polish budget (up to the solver's feasibility tolerance).
+    fn finish(
+        &self,
+        stage1: Stage1,
+        margins: &Array2<f64>,
+        polished: Option<(Array1<f64>, u32, f64)>,
+        tolerance: f64,
+    ) -> QpSolution {
+        let s = self.n_regions;
+        let budget = self.polish_budget(margins, &stage1.biases, tolerance);
+        let Stage1 {
+            weights,
+            mut biases,
+            alpha,
+            status,
+            mut iterations,
+            mut solve_time,
+            dual_objective,
+            primal_residual,
+            dual_residual,
+        } = stage1;
+        let mut bias_polished = false;
+        if let Some((b, it, time)) = polished {
+            solve_time += time;
+            // Accept only if it keeps the hinge loss within the budget (up to the solver's
+            // feasibility tolerance); otherwise keep the stage-1 biases.
+            if self.hinge(margins, &b) <= budget + tolerance * (1.0 + budget) {
+                biases = b;
+                bias_polished = true;
+            }
+            iterations += it;
+        }
+        let slacks = self.slacks(margins, &biases);
+        let kap = kappa(s);
+        let objective = 0.5 * kap * weights.iter().map(|v| v * v).sum::<f64>()
+            + 0.5 * kap * self.bias_regularization * biases.iter().map(|v| v * v).sum::<f64>()
+            + slacks
+                .iter()
+                .zip(self.costs)
+                .map(|(x, c)| x * c)
+                .sum::<f64>();
+        QpSolution {
             weights,
             biases,
             slacks,
             alpha,
-            status: sol.status,
+            status,
             bias_polished,
             iterations,
             objective,
-            dual_objective: sol.obj_val_dual,
-            primal_residual: sol.r_prim,
-            dual_residual: sol.r_dual,
+            dual_objective,
+            primal_residual,
+            dual_residual,
             solve_time,
-        })
+            working_set_rounds: 0,
+            working_set_rows: self.labels.len(),
+        }
+    }
+
+    /// Solves the QP with Clarabel (stage 1), then, if `polish`, polishes the biases (stage 2).
+    pub fn solve(
+        &self,
+        max_iterations: u32,
+        tolerance: f64,
+        polish: bool,
+    ) -> Result<QpSolution, PartitionError> {
+        let stage1 = self.stage1(max_iterations, tolerance)?;
+        let margins = self.weight_margins(&stage1.weights);
+        let polished = if polish {
+            let budget = self.polish_budget(&margins, &stage1.biases, tolerance);
+            self.polish_biases(&margins, budget, max_iterations, tolerance)
+        } else {
+            None
+        };
+        Ok(self.finish(stage1, &margins, polished, tolerance))
+    }
+
+    /// Rows outside the working set (`in_set[t]` false) whose margin constraint is violated by
+    /// more than `tolerance` at weights (through `margins`) and `biases`: their hinge loss is
+    /// positive, so leaving them out may change the optimum.
+    fn violators(
+        &self,
+        margins: &Array2<f64>,
+        biases: &Array1<f64>,
+        in_set: &[bool],
+        tolerance: f64,
+    ) -> Vec<usize> {
+        (0..self.labels.len())
+            .filter(|&t| {
+                let y = self.labels[t];
+                !in_set[t]
+                    && (0..self.n_regions).any(|j| {
+                        j != y && margins[[t, j]] + biases[y] - biases[j] < 1.0 - tolerance
+                    })
+            })
+            .collect()
+    }
+
+    /// The same QP solved exactly on a working set of rows, grown until it is optimal for all.
+    ///
+    /// The QP restricted to a subset of rows is a relaxation (fewer hinge terms, each >= 0).
+    /// If its solution has zero hinge loss on every row left out (margin >= 1 up to
+    /// `tolerance`), it is feasible for the full QP with the same objective, hence optimal, and
+    /// zero multipliers on the rows left out complete the KKT point. Otherwise the violators
+    /// join the set and it is solved again. The bias polish runs on the working set; its
+    /// feasible set contains the full polish's (the full hinge loss is at least the set's), so
+    /// its least-norm biases are the full polish's as soon as they leave every outside row at
+    /// zero hinge: otherwise those rows join and the polish runs again (the stage-1 point stays
+    /// optimal: the rows that join have zero stage-1 hinge). The acceptance test of the polish
+    /// and the objective are evaluated on all rows.
+    pub fn solve_working_set(
+        &self,
+        initial: &[usize],
+        max_iterations: u32,
+        tolerance: f64,
+        polish: bool,
+    ) -> Result<QpSolution, PartitionError> {
+        let t_len = self.labels.len();
+        let mut in_set = vec![false; t_len];
+        for &t in initial {
+            in_set[t] = true;
+        }
+        let mut rounds = 0usize;
+        let mut iterations = 0u32;
+        let mut solve_time = 0.0;
+        loop {
+            rounds += 1;
+            let sub = SubProblem::gather(self, &in_set);
+            let sub_qp = sub.qp(self);
+            let mut stage1 = sub_qp.stage1(max_iterations, tolerance)?;
+            iterations += stage1.iterations;
+            solve_time += stage1.solve_time;
+            let margins = self.weight_margins(&stage1.weights);
+            let missing = self.violators(&margins, &stage1.biases, &in_set, tolerance);
+            if !missing.is_empty() {
+                for t in missing {
+                    in_set[t] = true;
+                }
+                continue;
+            }
+            let stage1_rows = sub.rows.clone();
+            let mut polished = None;
+            let mut sub = sub;
+            let mut polishing = polish;
+            while polishing {
+                let sub_qp = sub.qp(self);
+                let sub_margins = sub_qp.weight_margins(&stage1.weights);
+                let budget = sub_qp.polish_budget(&sub_margins, &stage1.biases, tolerance);
+                let Some((b, it, time)) =
+                    sub_qp.polish_biases(&sub_margins, budget, max_iterations, tolerance)
+                else {
+                    polishing = false;
+                    continue;
+                };
+                iterations += it;
+                solve_time += time;
+                let missing = self.violators(&margins, &b, &in_set, tolerance);
+                if missing.is_empty() {
+                    polished = Some((b, 0, 0.0));
+                    polishing = false;
+                    continue;
+                }
+                rounds += 1;
+                for t in missing {
+                    in_set[t] = true;
+                }
+                sub = SubProblem::gather(self, &in_set);
+            }
+            let mut alpha = Array2::zeros((t_len, self.n_regions));
+            for (r, &t) in stage1_rows.iter().enumerate() {
+                alpha.row_mut(t).assign(&stage1.alpha.row(r));
+            }
+            stage1.alpha = alpha;
+            stage1.iterations = iterations;
+            stage1.solve_time = solve_time;
+            let mut solution = self.finish(stage1, &margins, polished, tolerance);
+            solution.working_set_rounds = rounds;
+            solution.working_set_rows = sub.rows.len();
+            return Ok(solution);
+        }
+    }
+}
+
+/// A stage-1 solution before the bias polish.
+struct Stage1 {
+    weights: Array2<f64>,
+    biases: Array1<f64>,
+    alpha: Array2<f64>,
+    status: SolverStatus,
+    iterations: u32,
+    solve_time: f64,
+    dual_objective: f64,
+    primal_residual: f64,
+    dual_residual: f64,
+}
+
+/// The rows of a working set, gathered into their own arrays.
+struct SubProblem {
+    /// Indices of the rows in the full QP, increasing.
+    rows: Vec<usize>,
+    z: Array2<f64>,
+    labels: Vec<usize>,
+    costs: Vec<f64>,
+}
+
+impl SubProblem {
+    fn gather(full: &Qp<'_>, in_set: &[bool]) -> Self {
+        let rows: Vec<usize> = (0..in_set.len()).filter(|&t| in_set[t]).collect();
+        SubProblem {
+            z: full.z.select(ndarray::Axis(0), &rows),
+            labels: rows.iter().map(|&t| full.labels[t]).collect(),
+            costs: rows.iter().map(|&t| full.costs[t]).collect(),
+            rows,
+        }
+    }
+
+    fn qp(&self, full: &Qp<'_>) -> Qp<'_> {
+        Qp {
+            z: self.z.view(),
+            labels: &self.labels,
+            costs: &self.costs,
+            n_regions: full.n_regions,
+            bias_regularization: full.bias_regularization,
+        }
     }
 }

@@ -599,3 +599,121 @@ fn polished_biases_are_the_least_norm_optimal_biases() {
         bp[0] - bp[1]
     );
 }
+
+/// Full solve and working-set solve (forced by a zero threshold, first set `size` rows) of the
+/// same data; asserts that both reach the same optimum and returns the working-set QP solution.
+fn compare_working_set(
+    x: &Array2<f64>,
+    labels: &[usize],
+    weights: Option<&[f64]>,
+    s: usize,
+    size: usize,
+    polish: bool,
+) -> RawFit {
+    let full_cfg = SvmConfig {
+        tolerance: 1e-10,
+        polish_biases: polish,
+        working_set_threshold: usize::MAX,
+        ..Default::default()
+    };
+    let ws_cfg = SvmConfig {
+        working_set_threshold: 0,
+        working_set_size: size,
+        ..full_cfg.clone()
+    };
+    let (full_fit, full_raw) = fit_impl(x.view(), labels, weights, s, &full_cfg).unwrap();
+    let (ws_fit, ws_raw) = fit_impl(x.view(), labels, weights, s, &ws_cfg).unwrap();
+    let (full_raw, ws_raw) = (full_raw.unwrap(), ws_raw.unwrap());
+    let (a, b) = (&full_raw.solution, &ws_raw.solution);
+    assert_eq!(a.working_set_rounds, 0);
+    assert!(b.working_set_rounds >= 1);
+    assert!(
+        close(a.objective, b.objective, 1e-7),
+        "objective: full {} vs working set {}",
+        a.objective,
+        b.objective
+    );
+    assert_eq!(full_fit.bias_polished, ws_fit.bias_polished);
+    let scale = 1.0 + a.weights.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    for (u, v) in a.weights.iter().zip(&b.weights) {
+        assert!((u - v).abs() <= 1e-4 * scale, "W: {u} vs {v}");
+    }
+    for (u, v) in a.biases.iter().zip(&b.biases) {
+        assert!((u - v).abs() <= 1e-4 * scale, "b: {u} vs {v}");
+    }
+    // Predictions agree except at points within the accuracy of a tie.
+    for t in 0..x.nrows() {
+        let (ra, rb) = (
+            full_fit.partition.region(x.row(t)),
+            ws_fit.partition.region(x.row(t)),
+        );
+        if ra != rb {
+            let scores = full_fit.partition.scores(x.row(t));
+            assert!(
+                (scores[ra] - scores[rb]).abs() < 1e-3,
+                "row {t}: region {ra} vs {rb}, scores {scores:?}"
+            );
+        }
+    }
+    ws_raw
+}
+
+/// Overlapping clusters with some labels flipped: many support vectors, so a small first
+/// working set misses rows the optimum needs.
+fn noisy_clusters(seed: u64, s: usize, per: usize) -> (Array2<f64>, Vec<usize>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let centers = [[0.0, 0.0], [1.0, 0.3], [0.3, 1.0]];
+    let (mut x, mut labels) = clusters(&mut rng, &centers[..s], per, 0.8);
+    x.column_mut(1).mapv_inplace(|v| 50.0 * v - 3.0);
+    for l in labels.iter_mut() {
+        if rng.random::<f64>() < 0.05 {
+            *l = (*l + 1) % s;
+        }
+    }
+    (x, labels)
+}
+
+#[test]
+fn working_set_adds_the_violators_the_first_set_misses() {
+    let (x, labels) = noisy_clusters(3, 3, 80);
+    for polish in [true, false] {
+        let raw = compare_working_set(&x, &labels, None, 3, 20, polish);
+        let sol = &raw.solution;
+        assert!(
+            sol.working_set_rounds >= 2 && sol.working_set_rows > 20,
+            "rounds {}, rows {}",
+            sol.working_set_rounds,
+            sol.working_set_rows
+        );
+        assert!(sol.working_set_rows < x.nrows(), "every row was needed");
+        check_kkt(&raw, 3, SvmConfig::default().bias_regularization, 1e-5);
+    }
+}
+
+#[test]
+fn working_set_with_weights_and_an_empty_region() {
+    let (x, labels) = noisy_clusters(5, 2, 60);
+    let weights: Vec<f64> = (0..x.nrows()).map(|t| [0.0, 0.5, 2.0][t % 3]).collect();
+    let raw = compare_working_set(&x, &labels, Some(&weights), 3, 15, true);
+    check_kkt(&raw, 3, SvmConfig::default().bias_regularization, 1e-5);
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig {
+        cases: 8,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x5eed_0016),
+        ..proptest::prelude::ProptestConfig::default()
+    })]
+
+    #[test]
+    fn working_set_solve_equals_the_full_qp(
+        seed in 0u64..1_000_000,
+        s in 2usize..=3,
+        per in 40usize..=100,
+        size in 10usize..=60,
+        polish in proptest::bool::ANY,
+    ) {
+        let (x, labels) = noisy_clusters(seed, s, per);
+        compare_working_set(&x, &labels, None, s, size, polish);
+    }
+}
