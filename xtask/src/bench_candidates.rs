@@ -9,7 +9,9 @@
 //! seconds of each stage (`StageTimings`), peak resident memory of the run, the number of
 //! candidates fitted, the selection's certificate (integer cost, LP bound, gap, status) and
 //! whether the eq.-9 assignment (up to the numbering of the modes) and the selected centres
-//! equal those of the first variant. The
+//! equal those of the first variant, the partition's training misclassification, the
+//! refinement's alternations and the number of rows whose final mode differs from the first
+//! variant's. The
 //! last table is the worst case over the seeds per size and variant.
 
 use std::time::Instant;
@@ -37,7 +39,8 @@ pub struct Args {
     /// Trials of the generated data (each of `T / trials + 1` samples).
     #[arg(long, default_value_t = 20)]
     trials: usize,
-    /// Candidate settings compared (comma separated): `all`, `default`, `random:N`, `every:K`,
+    /// Candidate settings compared (comma separated): `all`, `default`, `fullsvm`, `random:N`,
+    /// `every:K`,
     /// `priced:N[:R]` (`Sampling::Priced`, threshold 0, `initial = N`, `per_round = R`, default
     /// 400). The
     /// first is the reference of the "same" columns.
@@ -68,6 +71,7 @@ fn variant_config(name: &str) -> anyhow::Result<ArxConfig> {
     match name.split_once(':') {
         None if name == "all" => c.candidates.sampling = Sampling::All,
         None if name == "default" => {}
+        None if name == "fullsvm" => c.svm.working_set_threshold = usize::MAX,
         Some(("random", n)) => {
             c.candidates.sampling = Sampling::Random {
                 count: parse(n)?,
@@ -83,10 +87,16 @@ fn variant_config(name: &str) -> anyhow::Result<ArxConfig> {
                 per_round: parse(per_round)?,
             }
         }
-        _ => bail!("unknown variant `{name}` (all, default, random:N, every:K, priced:N[:R])"),
+        _ => bail!(
+            "unknown variant `{name}` (all, default, fullsvm, random:N, every:K, priced:N[:R])"
+        ),
     }
     Ok(c)
 }
+
+/// Worst case of one size and variant: T, variant, total s, MiB, gap, all same assignment,
+/// partition s, most rows whose final mode differs.
+type Worst = (usize, String, f64, f64, f64, bool, f64, usize);
 
 /// Runs the task.
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -110,11 +120,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     println!(
         "| T | seed | variant | total s | cand s | loss s | select s | part s | MiB | N | rows | \
-         rounds | integer cost | lower bound | gap | status | same assign | same centres |"
+         rounds | integer cost | lower bound | gap | status | same assign | same centres | \
+         part miscl | refine its | modes differ |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
-    // (T, variant) -> worst total s, worst MiB, worst gap, all same.
-    let mut worst: Vec<(usize, String, f64, f64, f64, bool)> = Vec::new();
+    println!(
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    );
+    // (T, variant) -> worst total s, worst MiB, worst gap, all same, worst partition s, most
+    // rows whose final mode differs.
+    let mut worst: Vec<Worst> = Vec::new();
     for &t in &args.sizes {
         let samples = t / args.trials + 1;
         for seed in args.first_seed..args.first_seed + args.seeds {
@@ -150,9 +164,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 let sel = &r.report.selection;
                 let same_assign = same_labelling(&r.report.assignment, &reference.assignment);
                 let same_centres = r.report.selected_centres == reference.selected_centres;
+                let modes_differ = r
+                    .report
+                    .modes
+                    .iter()
+                    .zip(&reference.modes)
+                    .filter(|(a, b)| a != b)
+                    .count();
                 println!(
                     "| {} | {seed} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.0} | {} | {} | \
-                     {} | {:.6e} | {:.6e} | {:.1e} | {:?} | {} | {} |",
+                     {} | {:.6e} | {:.6e} | {:.1e} | {:?} | {} | {} | {:.5} | {} | {} |",
                     r.report.origin.len(),
                     r.variant,
                     r.seconds,
@@ -170,6 +191,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     sel.status,
                     same_assign,
                     same_centres,
+                    r.report.partition_misclassification,
+                    r.report.refinement_iterations,
+                    modes_differ,
                 );
                 match worst.iter_mut().find(|w| w.0 == t && w.1 == r.variant) {
                     Some(w) => {
@@ -177,6 +201,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         w.3 = w.3.max(r.peak_mib);
                         w.4 = w.4.max(sel.gap);
                         w.5 &= same_assign;
+                        w.6 = w.6.max(tm.partition);
+                        w.7 = w.7.max(modes_differ);
                     }
                     None => worst.push((
                         t,
@@ -185,6 +211,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                         r.peak_mib,
                         sel.gap,
                         same_assign,
+                        tm.partition,
+                        modes_differ,
                     )),
                 }
             }
@@ -192,10 +220,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     println!();
     println!("worst case over the seeds:");
-    println!("| T | variant | total s | MiB | gap | same assignment on every seed |");
-    println!("|---|---|---|---|---|---|");
-    for (t, v, s, mib, gap, same) in &worst {
-        println!("| {t} | {v} | {s:.2} | {mib:.0} | {gap:.1e} | {same} |");
+    println!(
+        "| T | variant | total s | part s | MiB | gap | same assignment on every seed | \
+         most modes differ |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    for (t, v, s, mib, gap, same, part, differ) in &worst {
+        println!("| {t} | {v} | {s:.2} | {part:.2} | {mib:.0} | {gap:.1e} | {same} | {differ} |");
     }
     Ok(())
 }

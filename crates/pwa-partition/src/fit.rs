@@ -43,6 +43,12 @@ pub struct SvmFit {
     pub dual_residual: f64,
     /// Clarabel's solve time of both stages in seconds (set-up excluded).
     pub solve_time: f64,
+    /// Solves of the working-set method (`SvmConfig::working_set_threshold`): stage-1 solves
+    /// plus extra polish rounds; 0 when the QP was solved on all rows at once.
+    pub working_set_rounds: usize,
+    /// Rows in the QP that gave the answer: the final working set, or all rows of positive
+    /// weight (0 for one region).
+    pub working_set_rows: usize,
 }
 
 /// Fits a multi-category linear SVM to points `x` (T x d, one row per observation) with
@@ -164,6 +170,8 @@ pub(crate) fn fit_impl(
             primal_residual: 0.0,
             dual_residual: 0.0,
             solve_time: 0.0,
+            working_set_rounds: 0,
+            working_set_rows: 0,
         };
         return Ok((fit, None));
     }
@@ -234,6 +242,8 @@ pub(crate) fn fit_impl(
         primal_residual: sol.primal_residual,
         dual_residual: sol.dual_residual,
         solve_time: sol.solve_time,
+        working_set_rounds: sol.working_set_rounds,
+        working_set_rows: sol.working_set_rows,
     };
     let raw = RawFit {
         solution: sol,

@@ -60,10 +60,8 @@ pub(crate) struct QpSolution {
     pub solve_time: f64,
     /// Solves of the working-set method (stage-1 solves plus extra polish rounds); 0 for the
     /// full solve.
-    #[cfg_attr(not(test), allow(dead_code))]
     pub working_set_rounds: usize,
     /// Rows in the final working set (all rows for the full solve).
-    #[cfg_attr(not(test), allow(dead_code))]
     pub working_set_rows: usize,
 }
 
