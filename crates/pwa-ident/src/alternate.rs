@@ -22,7 +22,7 @@
 
 use ndarray::ArrayView2;
 use pwa_core::Partition;
-use pwa_partition::{SvmConfig, fit_partition_weighted};
+use pwa_partition::{SvmConfig, fit_partition_warm};
 
 use crate::error::IdentError;
 
@@ -102,7 +102,9 @@ pub(crate) fn alternate(
         if let Some(new) = refit(&labels)? {
             losses = new;
         }
-        let fit = fit_partition_weighted(x, &labels, weights, s, settings.svm)?;
+        // Warm start from the current partition: the same optimum, a smaller first working set
+        // above pwa-partition's working-set threshold (unused below it).
+        let fit = fit_partition_warm(x, &labels, Some(weights), s, settings.svm, &partition)?;
         partition = fit.partition;
         let l = model_loss(&partition, &losses);
         if l < best_loss * (1.0 - 1e-9) {

@@ -86,6 +86,28 @@ pub fn fit_partition_weighted(
     fit_impl(x, labels, Some(weights), n_regions, config).map(|(fit, _)| fit)
 }
 
+/// As [`fit_partition_weighted`] (`weights = None`: every weight 1), warm-started from a
+/// previous partition of the same points (for repeated fits on slowly changing labels): above
+/// `SvmConfig::working_set_threshold` observations, the first working set is the rows the
+/// previous partition puts within score margin 2 of another region or in another region than
+/// their label, plus a quarter of `SvmConfig::working_set_size` evenly spaced rows. The answer
+/// is the same optimum as without the warm start (the working set is only grown until it is
+/// exact; see `docs/partition.md`); only the time differs. A `previous` partition of another
+/// dimension or number of regions is ignored, and at or below the threshold it is not used.
+///
+/// # Errors
+/// As [`fit_partition_weighted`].
+pub fn fit_partition_warm(
+    x: ArrayView2<f64>,
+    labels: &[usize],
+    weights: Option<&[f64]>,
+    n_regions: usize,
+    config: &SvmConfig,
+    previous: &Partition,
+) -> Result<SvmFit, PartitionError> {
+    fit_impl_warm(x, labels, weights, n_regions, config, Some(previous)).map(|(fit, _)| fit)
+}
+
 /// Checks the user's data; returns nothing or the first problem found.
 fn check_inputs(
     x: ArrayView2<f64>,
@@ -143,6 +165,18 @@ pub(crate) fn fit_impl(
     weights: Option<&[f64]>,
     n_regions: usize,
     config: &SvmConfig,
+) -> Result<(SvmFit, Option<RawFit>), PartitionError> {
+    fit_impl_warm(x, labels, weights, n_regions, config, None)
+}
+
+/// [`fit_impl`] with an optional previous partition to seed the working set.
+pub(crate) fn fit_impl_warm(
+    x: ArrayView2<f64>,
+    labels: &[usize],
+    weights: Option<&[f64]>,
+    n_regions: usize,
+    config: &SvmConfig,
+    previous: Option<&Partition>,
 ) -> Result<(SvmFit, Option<RawFit>), PartitionError> {
     config.validate()?;
     check_inputs(x, labels, weights, n_regions)?;
@@ -205,7 +239,11 @@ pub(crate) fn fit_impl(
         bias_regularization: config.bias_regularization,
     };
     let sol = if rows.len() > config.working_set_threshold && config.working_set_size < rows.len() {
-        let initial = initial_working_set(&sub_labels, n_regions, config.working_set_size);
+        let previous = previous.filter(|p| p.dim() == d && p.n_regions() == n_regions);
+        let initial = match previous {
+            Some(p) => warm_working_set(x, &rows, &sub_labels, p, config.working_set_size),
+            None => initial_working_set(&sub_labels, n_regions, config.working_set_size),
+        };
         qp.solve_working_set(
             &initial,
             config.max_iterations,
@@ -275,6 +313,29 @@ fn initial_working_set(labels: &[usize], n_regions: usize, size: usize) -> Vec<u
         }
     }
     (0..n).filter(|&t| in_set[t]).collect()
+}
+
+/// The first working set from a previous partition: QP rows (`rows[r]` of `x`) whose score
+/// margin `min_j (score_{y} - score_j)` under `previous` is below 2, plus `size / 4` evenly
+/// spaced rows and the first row of every label they miss.
+fn warm_working_set(
+    x: ArrayView2<f64>,
+    rows: &[usize],
+    labels: &[usize],
+    previous: &Partition,
+    size: usize,
+) -> Vec<usize> {
+    let mut in_set = vec![false; labels.len()];
+    for k in initial_working_set(labels, previous.n_regions(), (size / 4).max(1)) {
+        in_set[k] = true;
+    }
+    for (r, &t) in rows.iter().enumerate() {
+        let scores = previous.scores(x.row(t));
+        let y = labels[r];
+        let near = (0..scores.len()).any(|j| j != y && scores[y] - scores[j] < 2.0);
+        in_set[r] |= near;
+    }
+    (0..labels.len()).filter(|&r| in_set[r]).collect()
 }
 
 /// The QP as solved (for KKT checks in tests).

@@ -43,7 +43,7 @@ mod standardize;
 
 pub use config::SvmConfig;
 pub use error::PartitionError;
-pub use fit::{SvmFit, fit_partition, fit_partition_weighted};
+pub use fit::{SvmFit, fit_partition, fit_partition_warm, fit_partition_weighted};
 
 #[cfg(test)]
 mod tests;

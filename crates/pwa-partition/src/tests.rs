@@ -6,7 +6,7 @@ use ndarray::{Array1, Array2, ArrayView1, array};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::fit::{RawFit, fit_impl};
+use crate::fit::{RawFit, fit_impl, fit_impl_warm};
 use crate::{PartitionError, SvmConfig, fit_partition, fit_partition_weighted};
 
 fn close(a: f64, b: f64, tol: f64) -> bool {
@@ -601,7 +601,8 @@ fn polished_biases_are_the_least_norm_optimal_biases() {
 }
 
 /// Full solve and working-set solve (forced by a zero threshold, first set `size` rows) of the
-/// same data; asserts that both reach the same optimum and returns the working-set QP solution.
+/// same data, optionally warm-started from `previous`; asserts that both reach the same optimum
+/// and returns the working-set QP solution.
 fn compare_working_set(
     x: &Array2<f64>,
     labels: &[usize],
@@ -609,6 +610,7 @@ fn compare_working_set(
     s: usize,
     size: usize,
     polish: bool,
+    previous: Option<&pwa_core::Partition>,
 ) -> RawFit {
     let full_cfg = SvmConfig {
         tolerance: 1e-10,
@@ -622,7 +624,7 @@ fn compare_working_set(
         ..full_cfg.clone()
     };
     let (full_fit, full_raw) = fit_impl(x.view(), labels, weights, s, &full_cfg).unwrap();
-    let (ws_fit, ws_raw) = fit_impl(x.view(), labels, weights, s, &ws_cfg).unwrap();
+    let (ws_fit, ws_raw) = fit_impl_warm(x.view(), labels, weights, s, &ws_cfg, previous).unwrap();
     let (full_raw, ws_raw) = (full_raw.unwrap(), ws_raw.unwrap());
     let (a, b) = (&full_raw.solution, &ws_raw.solution);
     assert_eq!(a.working_set_rounds, 0);
@@ -677,7 +679,7 @@ fn noisy_clusters(seed: u64, s: usize, per: usize) -> (Array2<f64>, Vec<usize>) 
 fn working_set_adds_the_violators_the_first_set_misses() {
     let (x, labels) = noisy_clusters(3, 3, 80);
     for polish in [true, false] {
-        let raw = compare_working_set(&x, &labels, None, 3, 20, polish);
+        let raw = compare_working_set(&x, &labels, None, 3, 20, polish, None);
         let sol = &raw.solution;
         assert!(
             sol.working_set_rounds >= 2 && sol.working_set_rows > 20,
@@ -694,7 +696,7 @@ fn working_set_adds_the_violators_the_first_set_misses() {
 fn working_set_with_weights_and_an_empty_region() {
     let (x, labels) = noisy_clusters(5, 2, 60);
     let weights: Vec<f64> = (0..x.nrows()).map(|t| [0.0, 0.5, 2.0][t % 3]).collect();
-    let raw = compare_working_set(&x, &labels, Some(&weights), 3, 15, true);
+    let raw = compare_working_set(&x, &labels, Some(&weights), 3, 15, true, None);
     check_kkt(&raw, 3, SvmConfig::default().bias_regularization, 1e-5);
 }
 
@@ -714,6 +716,30 @@ proptest::proptest! {
         polish in proptest::bool::ANY,
     ) {
         let (x, labels) = noisy_clusters(seed, s, per);
-        compare_working_set(&x, &labels, None, s, size, polish);
+        compare_working_set(&x, &labels, None, s, size, polish, None);
+    }
+}
+
+#[test]
+fn warm_started_working_set_reaches_the_same_optimum() {
+    let (x, labels) = noisy_clusters(9, 3, 90);
+    // The previous partition: the fit to slightly different labels, and a poor one (its
+    // regions in another order); both must give the full optimum.
+    let mut old_labels = labels.clone();
+    for t in (0..old_labels.len()).step_by(7) {
+        old_labels[t] = (old_labels[t] + 1) % 3;
+    }
+    let old = fit_partition(x.view(), &old_labels, 3, &SvmConfig::default()).unwrap();
+    let order = [2, 0, 1];
+    let shuffled = pwa_core::Partition::new(
+        old.partition.weights().select(ndarray::Axis(0), &order),
+        old.partition.biases().select(ndarray::Axis(0), &order),
+    )
+    .unwrap();
+    // A previous partition of another dimension is ignored.
+    let other = pwa_core::Partition::single(5);
+    for previous in [&old.partition, &shuffled, &other] {
+        let raw = compare_working_set(&x, &labels, None, 3, 16, true, Some(previous));
+        check_kkt(&raw, 3, SvmConfig::default().bias_regularization, 1e-5);
     }
 }
