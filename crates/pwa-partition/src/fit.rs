@@ -43,6 +43,12 @@ pub struct SvmFit {
     pub dual_residual: f64,
     /// Clarabel's solve time of both stages in seconds (set-up excluded).
     pub solve_time: f64,
+    /// Solves of the working-set method (`SvmConfig::working_set_threshold`): stage-1 solves
+    /// plus extra polish rounds; 0 when the QP was solved on all rows at once.
+    pub working_set_rounds: usize,
+    /// Rows in the QP that gave the answer: the final working set, or all rows of positive
+    /// weight (0 for one region).
+    pub working_set_rows: usize,
 }
 
 /// Fits a multi-category linear SVM to points `x` (T x d, one row per observation) with
@@ -78,6 +84,28 @@ pub fn fit_partition_weighted(
     config: &SvmConfig,
 ) -> Result<SvmFit, PartitionError> {
     fit_impl(x, labels, Some(weights), n_regions, config).map(|(fit, _)| fit)
+}
+
+/// As [`fit_partition_weighted`] (`weights = None`: every weight 1), warm-started from a
+/// previous partition of the same points (for repeated fits on slowly changing labels): above
+/// `SvmConfig::working_set_threshold` observations, the first working set is the rows the
+/// previous partition puts within score margin 2 of another region or in another region than
+/// their label, plus a quarter of `SvmConfig::working_set_size` evenly spaced rows. The answer
+/// is the same optimum as without the warm start (the working set is only grown until it is
+/// exact; see `docs/partition.md`); only the time differs. A `previous` partition of another
+/// dimension or number of regions is ignored, and at or below the threshold it is not used.
+///
+/// # Errors
+/// As [`fit_partition_weighted`].
+pub fn fit_partition_warm(
+    x: ArrayView2<f64>,
+    labels: &[usize],
+    weights: Option<&[f64]>,
+    n_regions: usize,
+    config: &SvmConfig,
+    previous: &Partition,
+) -> Result<SvmFit, PartitionError> {
+    fit_impl_warm(x, labels, weights, n_regions, config, Some(previous)).map(|(fit, _)| fit)
 }
 
 /// Checks the user's data; returns nothing or the first problem found.
@@ -138,6 +166,18 @@ pub(crate) fn fit_impl(
     n_regions: usize,
     config: &SvmConfig,
 ) -> Result<(SvmFit, Option<RawFit>), PartitionError> {
+    fit_impl_warm(x, labels, weights, n_regions, config, None)
+}
+
+/// [`fit_impl`] with an optional previous partition to seed the working set.
+pub(crate) fn fit_impl_warm(
+    x: ArrayView2<f64>,
+    labels: &[usize],
+    weights: Option<&[f64]>,
+    n_regions: usize,
+    config: &SvmConfig,
+    previous: Option<&Partition>,
+) -> Result<(SvmFit, Option<RawFit>), PartitionError> {
     config.validate()?;
     check_inputs(x, labels, weights, n_regions)?;
     let (t_len, d) = x.dim();
@@ -164,6 +204,8 @@ pub(crate) fn fit_impl(
             primal_residual: 0.0,
             dual_residual: 0.0,
             solve_time: 0.0,
+            working_set_rounds: 0,
+            working_set_rows: 0,
         };
         return Ok((fit, None));
     }
@@ -196,11 +238,25 @@ pub(crate) fn fit_impl(
         n_regions,
         bias_regularization: config.bias_regularization,
     };
-    let sol = qp.solve(
-        config.max_iterations,
-        config.tolerance,
-        config.polish_biases,
-    )?;
+    let sol = if rows.len() > config.working_set_threshold && config.working_set_size < rows.len() {
+        let previous = previous.filter(|p| p.dim() == d && p.n_regions() == n_regions);
+        let initial = match previous {
+            Some(p) => warm_working_set(x, &rows, &sub_labels, p, config.working_set_size),
+            None => initial_working_set(&sub_labels, n_regions, config.working_set_size),
+        };
+        qp.solve_working_set(
+            &initial,
+            config.max_iterations,
+            config.tolerance,
+            config.polish_biases,
+        )?
+    } else {
+        qp.solve(
+            config.max_iterations,
+            config.tolerance,
+            config.polish_biases,
+        )?
+    };
     let (w_user, b_user) = standardization.to_user(&sol.weights, &sol.biases);
     let partition = Partition::new(w_user, b_user)?;
     let misclassified: Vec<usize> = (0..t_len)
@@ -224,6 +280,8 @@ pub(crate) fn fit_impl(
         primal_residual: sol.primal_residual,
         dual_residual: sol.dual_residual,
         solve_time: sol.solve_time,
+        working_set_rounds: sol.working_set_rounds,
+        working_set_rows: sol.working_set_rows,
     };
     let raw = RawFit {
         solution: sol,
@@ -232,6 +290,52 @@ pub(crate) fn fit_impl(
         costs,
     };
     Ok((fit, Some(raw)))
+}
+
+/// The first working set of the large-T solve: `size` rows evenly spaced over the QP's rows,
+/// plus the first row of every label that they miss (so no region of the working set is empty
+/// unless it is empty in the data).
+fn initial_working_set(labels: &[usize], n_regions: usize, size: usize) -> Vec<usize> {
+    let n = labels.len();
+    let size = size.clamp(1, n);
+    let mut in_set = vec![false; n];
+    for k in 0..size {
+        in_set[k * n / size] = true;
+    }
+    let mut seen = vec![false; n_regions];
+    for (t, &y) in labels.iter().enumerate() {
+        seen[y] |= in_set[t];
+    }
+    for (t, &y) in labels.iter().enumerate() {
+        if !seen[y] {
+            seen[y] = true;
+            in_set[t] = true;
+        }
+    }
+    (0..n).filter(|&t| in_set[t]).collect()
+}
+
+/// The first working set from a previous partition: QP rows (`rows[r]` of `x`) whose score
+/// margin `min_j (score_{y} - score_j)` under `previous` is below 2, plus `size / 4` evenly
+/// spaced rows and the first row of every label they miss.
+fn warm_working_set(
+    x: ArrayView2<f64>,
+    rows: &[usize],
+    labels: &[usize],
+    previous: &Partition,
+    size: usize,
+) -> Vec<usize> {
+    let mut in_set = vec![false; labels.len()];
+    for k in initial_working_set(labels, previous.n_regions(), (size / 4).max(1)) {
+        in_set[k] = true;
+    }
+    for (r, &t) in rows.iter().enumerate() {
+        let scores = previous.scores(x.row(t));
+        let y = labels[r];
+        let near = (0..scores.len()).any(|j| j != y && scores[y] - scores[j] < 2.0);
+        in_set[r] |= near;
+    }
+    (0..labels.len()).filter(|&r| in_set[r]).collect()
 }
 
 /// The QP as solved (for KKT checks in tests).
