@@ -42,6 +42,29 @@ pub enum Domain {
     StateOnly,
 }
 
+/// Which sample intervals the held-out error of `--modes auto` / `--order auto` scores
+/// (`pwa_ident::structure::SwitchIntervals`, docs/structure.md).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Switches {
+    /// Leave out the intervals holding a switch when the partition is on the state only.
+    Auto,
+    /// Leave out the intervals holding a switch of any state-space partition.
+    Exclude,
+    /// Score every interval.
+    Include,
+}
+
+impl Switches {
+    /// The library's setting.
+    pub fn setting(self) -> pwa_ident::structure::SwitchIntervals {
+        match self {
+            Switches::Auto => pwa_ident::structure::SwitchIntervals::Auto,
+            Switches::Exclude => pwa_ident::structure::SwitchIntervals::Exclude,
+            Switches::Include => pwa_ident::structure::SwitchIntervals::Include,
+        }
+    }
+}
+
 /// Loss of the selection and of the refit.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Loss {
@@ -243,6 +266,11 @@ pub struct SsArgs {
     /// [default: state-input].
     #[arg(long, value_enum, value_name = "DOMAIN")]
     pub partition_domain: Option<Domain>,
+    /// [ss] With --modes auto or --order auto: leave out of the held-out error the sample
+    /// intervals whose two end states lie in different regions (a guard crossed between
+    /// samples): auto (only for a state-only partition), exclude, include [default: auto].
+    #[arg(long, value_enum, value_name = "WHICH")]
+    pub switch_intervals: Option<Switches>,
 }
 
 /// Builds the CSV spec shared by `identify` and `predict`.
@@ -305,7 +333,7 @@ fn misplaced(args: &IdentifyArgs) -> Vec<&'static str> {
             given(args.ss.stride.is_some(), "--stride"),
             given(args.ss.window.is_some(), "--window"),
             given(args.ss.partition_domain.is_some(), "--partition-domain"),
-            None,
+            given(args.ss.switch_intervals.is_some(), "--switch-intervals"),
             None,
             None,
             None,
@@ -589,6 +617,15 @@ fn run_ss(args: &IdentifyArgs, spec: &CsvSpec) -> anyhow::Result<usize> {
     config
         .validate(args.inputs.len(), args.outputs.len())
         .map_err(|e| name_option(e, args))?;
+    if args.ss.switch_intervals.is_some()
+        && !order_arg.is_auto()
+        && !matches!(args.modes, crate::path::ModesArg::Auto(_))
+    {
+        bail!(
+            "--switch-intervals: it chooses what the held-out error of --modes auto or --order \
+             auto scores; with a fixed --modes and --order there is no held-out error"
+        );
+    }
     let data = load_csv(&args.data, spec)?;
     check_data(&data, args, &args.data)?;
     if order_arg.is_auto() {

@@ -169,6 +169,18 @@ pub fn run(args: PathArgs) -> anyhow::Result<usize> {
     crate::identify::run(id)
 }
 
+/// The validation settings of the command line (`--switch-intervals`), defaults otherwise.
+fn structure_config(args: &crate::identify::IdentifyArgs) -> StructureConfig {
+    let defaults = StructureConfig::default();
+    StructureConfig {
+        switch_intervals: args
+            .ss
+            .switch_intervals
+            .map_or(defaults.switch_intervals, |w| w.setting()),
+        ..defaults
+    }
+}
+
 /// The path over `s = 1..=max` for `pipeline`, then the model at the chosen `s` written to
 /// `-o` (or, for `pwa path`, the table and the plot), the report with the path, and the table
 /// printed. Every output is written all or nothing (`crate::output`). Returns the number of
@@ -182,7 +194,7 @@ pub fn identify_auto(
 ) -> anyhow::Result<usize> {
     let config = StructureConfig {
         max_modes: max,
-        ..StructureConfig::default()
+        ..structure_config(args)
     };
     let ModesChoice {
         path,
@@ -266,7 +278,7 @@ pub fn identify_order(
         path,
         model,
         report,
-    } = order_path(data, &pipeline, orders, &StructureConfig::default())?;
+    } = order_path(data, &pipeline, orders, &structure_config(args))?;
     let mut table =
         String::from("  order            validation (se)        BIC           parameters\n");
     let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4e}"));

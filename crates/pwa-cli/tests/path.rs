@@ -313,3 +313,96 @@ fn bad_order_arguments_are_named() {
         assert!(!model.exists());
     }
 }
+
+/// The state-space fixture's arguments for `pwa path` at `--modes 2`, plus `extra`.
+fn ss_path(table: &std::path::Path, extra: &[&str]) -> Output {
+    let data = fixture("ss", "two_mode.csv");
+    let mut a = vec![
+        "path",
+        "--data",
+        data.to_str().unwrap(),
+        "--inputs",
+        "u",
+        "--outputs",
+        "y1,y2",
+        "--trial-column",
+        "trial",
+        "--form",
+        "ss",
+        "--order",
+        "2",
+        "--segment",
+        "15",
+        "--stride",
+        "3",
+        "--modes",
+        "2",
+        "-o",
+        table.to_str().unwrap(),
+    ];
+    a.extend_from_slice(extra);
+    pwa(&a)
+}
+
+/// The number of intervals each point of a written path left out of its held-out error.
+fn left_out(table: &std::path::Path) -> Vec<u64> {
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(table).unwrap()).unwrap();
+    t["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["switch_intervals"].as_u64().unwrap())
+        .collect()
+}
+
+#[test]
+fn switch_intervals_reach_the_held_out_error() {
+    let dir = scratch("switches");
+    // The fixture's partition is on [x; u]: by default (auto) every interval is scored.
+    let table = dir.join("auto.json");
+    let out = ss_path(&table, &[]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(left_out(&table), vec![0, 0]);
+    // exclude leaves out, at s = 2, the intervals whose end states lie in different regions
+    // (the fixture switches about 20 times per trial); at s = 1 there is one region.
+    let table = dir.join("exclude.json");
+    let out = ss_path(&table, &["--switch-intervals", "exclude"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let n = left_out(&table);
+    assert_eq!(n[0], 0);
+    assert!(n[1] > 0, "{n:?}");
+    // Without a path there is no held-out error to choose for.
+    let data = fixture("ss", "two_mode.csv");
+    let model = dir.join("model.json");
+    let out = pwa(&[
+        "identify",
+        "--data",
+        data.to_str().unwrap(),
+        "--inputs",
+        "u",
+        "--outputs",
+        "y1,y2",
+        "--form",
+        "ss",
+        "--order",
+        "2",
+        "--modes",
+        "2",
+        "--switch-intervals",
+        "include",
+        "-o",
+        model.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("--switch-intervals"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!model.exists());
+    // A bad value is named by the parser.
+    let out = ss_path(&dir.join("bad.json"), &["--switch-intervals", "sometimes"]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("sometimes"), "{}", stderr(&out));
+}
