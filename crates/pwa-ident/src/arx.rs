@@ -22,7 +22,7 @@ use std::time::Instant;
 use faer::Mat;
 use ndarray::{Array2, ArrayView2};
 use pwa_core::{ArxSubmodel, Dataset, Partition, PwaModel, PwarxModel, RegressorSpec};
-use pwa_partition::{SvmConfig, fit_partition};
+use pwa_partition::{SvmConfig, fit_partition, fit_partition_warm};
 use pwa_select::{SelectConfig, Selection, select, select_matrix_free};
 use serde::{Deserialize, Serialize};
 
@@ -435,7 +435,14 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
             (Partition::single(m), 0.0)
         } else {
             let x = reg.matrix.select(ndarray::Axis(0), &rows);
-            let fit = fit_partition(x.view(), &labels, s, &config.svm)?;
+            // A refinement pass starts the SVM's working set from the previous pass's
+            // partition (the same optimum; only large T uses the working set).
+            let fit = match &result {
+                Some((previous, ..)) => {
+                    fit_partition_warm(x.view(), &labels, None, s, &config.svm, previous)?
+                }
+                None => fit_partition(x.view(), &labels, s, &config.svm)?,
+            };
             (fit.partition, fit.training_misclassification)
         };
         timings.partition += t0.elapsed().as_secs_f64();
