@@ -80,35 +80,10 @@ fn identify_auto_chooses_three_on_the_three_mode_fixture() {
 #[test]
 fn path_table_on_the_two_mode_state_space_fixture() {
     let dir = scratch("ss2");
-    let data = fixture("ss", "two_mode.csv");
     let table = dir.join("path.json");
     let plot = dir.join("path.png");
     let _ = std::fs::remove_file(&plot);
-    let out = pwa(&[
-        "path",
-        "--plot",
-        plot.to_str().unwrap(),
-        "--data",
-        data.to_str().unwrap(),
-        "--inputs",
-        "u",
-        "--outputs",
-        "y1,y2",
-        "--trial-column",
-        "trial",
-        "--form",
-        "ss",
-        "--order",
-        "2",
-        "--segment",
-        "15",
-        "--stride",
-        "3",
-        "--modes",
-        "3",
-        "-o",
-        table.to_str().unwrap(),
-    ]);
+    let out = ss_path(&table, "3", &["--plot", plot.to_str().unwrap()]);
     assert!(out.status.success(), "{}", stderr(&out));
     let t: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&table).unwrap()).unwrap();
@@ -314,8 +289,8 @@ fn bad_order_arguments_are_named() {
     }
 }
 
-/// The state-space fixture's arguments for `pwa path` at `--modes 2`, plus `extra`.
-fn ss_path(table: &std::path::Path, extra: &[&str]) -> Output {
+/// `pwa path` on the 2-mode state-space fixture with `--modes MODES`, plus `extra`.
+fn ss_path(table: &std::path::Path, modes: &str, extra: &[&str]) -> Output {
     let data = fixture("ss", "two_mode.csv");
     let mut a = vec![
         "path",
@@ -336,7 +311,7 @@ fn ss_path(table: &std::path::Path, extra: &[&str]) -> Output {
         "--stride",
         "3",
         "--modes",
-        "2",
+        modes,
         "-o",
         table.to_str().unwrap(),
     ];
@@ -361,13 +336,13 @@ fn switch_intervals_reach_the_held_out_error() {
     let dir = scratch("switches");
     // The fixture's partition is on [x; u]: by default (auto) every interval is scored.
     let table = dir.join("auto.json");
-    let out = ss_path(&table, &[]);
+    let out = ss_path(&table, "2", &[]);
     assert!(out.status.success(), "{}", stderr(&out));
     assert_eq!(left_out(&table), vec![0, 0]);
     // exclude leaves out, at s = 2, the intervals whose end states lie in different regions
     // (the fixture switches about 20 times per trial); at s = 1 there is one region.
     let table = dir.join("exclude.json");
-    let out = ss_path(&table, &["--switch-intervals", "exclude"]);
+    let out = ss_path(&table, "2", &["--switch-intervals", "exclude"]);
     assert!(out.status.success(), "{}", stderr(&out));
     let n = left_out(&table);
     assert_eq!(n[0], 0);
@@ -402,7 +377,11 @@ fn switch_intervals_reach_the_held_out_error() {
     );
     assert!(!model.exists());
     // A bad value is named by the parser.
-    let out = ss_path(&dir.join("bad.json"), &["--switch-intervals", "sometimes"]);
+    let out = ss_path(
+        &dir.join("bad.json"),
+        "2",
+        &["--switch-intervals", "sometimes"],
+    );
     assert!(!out.status.success());
     assert!(stderr(&out).contains("sometimes"), "{}", stderr(&out));
 }
