@@ -112,37 +112,30 @@ pub fn select_with_generator(
         let final_now = integer_phase
             || sel.status == SelectStatus::Optimal
             || config.integer_time_limit == 0.0;
-        if rounds >= max_rounds || per_round == 0 {
-            if final_now {
-                break (sel, v);
-            }
-            integer_phase = true;
-            warm.clone_from(&sel.selected);
-            continue;
+        // The rows of the candidates that enter this round, if any.
+        let entered = if rounds >= max_rounds || per_round == 0 {
+            None
+        } else {
+            let (threshold, served, _) = pricing(view, &sel, &v, config);
+            buf.clear();
+            rounds += 1;
+            let request = GenerationRequest {
+                duals: &v,
+                threshold,
+                served_cost: &served,
+                max_new: per_round,
+            };
+            let added = generator.generate(&request, &mut buf).min(per_round);
+            // (A count the buffer cannot hold, overflowing or not, ends the generation.)
+            added
+                .checked_mul(t)
+                .filter(|&l| added > 0 && l <= buf.len())
+        };
+        match entered {
+            Some(len) => all.extend_from_slice(&buf[..len]),
+            None if final_now => break (sel, v),
+            None => integer_phase = true,
         }
-        let (threshold, served, _) = pricing(view, &sel, &v, config);
-        buf.clear();
-        rounds += 1;
-        let request = GenerationRequest {
-            duals: &v,
-            threshold,
-            served_cost: &served,
-            max_new: per_round,
-        };
-        let added = generator.generate(&request, &mut buf).min(per_round);
-        // (A count the buffer cannot hold, overflowing or not, ends the generation.)
-        let Some(len) = added
-            .checked_mul(t)
-            .filter(|&l| added > 0 && l <= buf.len())
-        else {
-            if final_now {
-                break (sel, v);
-            }
-            integer_phase = true;
-            warm.clone_from(&sel.selected);
-            continue;
-        };
-        all.extend_from_slice(&buf[..len]);
         warm.clone_from(&sel.selected);
     };
     let n = all.len() / t.max(1);
