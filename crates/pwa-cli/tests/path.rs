@@ -291,9 +291,14 @@ fn bad_order_arguments_are_named() {
 
 /// `pwa path` on the 2-mode state-space fixture with `--modes MODES`, plus `extra`.
 fn ss_path(table: &std::path::Path, modes: &str, extra: &[&str]) -> Output {
+    ss_run("path", table, modes, extra)
+}
+
+/// `pwa COMMAND` on the 2-mode state-space fixture with `--modes MODES`, plus `extra`.
+fn ss_run(command: &str, out: &std::path::Path, modes: &str, extra: &[&str]) -> Output {
     let data = fixture("ss", "two_mode.csv");
     let mut a = vec![
-        "path",
+        command,
         "--data",
         data.to_str().unwrap(),
         "--inputs",
@@ -313,7 +318,7 @@ fn ss_path(table: &std::path::Path, modes: &str, extra: &[&str]) -> Output {
         "--modes",
         modes,
         "-o",
-        table.to_str().unwrap(),
+        out.to_str().unwrap(),
     ];
     a.extend_from_slice(extra);
     pwa(&a)
@@ -348,27 +353,8 @@ fn switch_intervals_reach_the_held_out_error() {
     assert_eq!(n[0], 0);
     assert!(n[1] > 0, "{n:?}");
     // Without a path there is no held-out error to choose for.
-    let data = fixture("ss", "two_mode.csv");
     let model = dir.join("model.json");
-    let out = pwa(&[
-        "identify",
-        "--data",
-        data.to_str().unwrap(),
-        "--inputs",
-        "u",
-        "--outputs",
-        "y1,y2",
-        "--form",
-        "ss",
-        "--order",
-        "2",
-        "--modes",
-        "2",
-        "--switch-intervals",
-        "include",
-        "-o",
-        model.to_str().unwrap(),
-    ]);
+    let out = ss_run("identify", &model, "2", &["--switch-intervals", "include"]);
     assert!(!out.status.success());
     assert!(
         stderr(&out).contains("--switch-intervals"),
