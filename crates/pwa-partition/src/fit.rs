@@ -90,7 +90,8 @@ pub fn fit_partition_weighted(
 /// previous partition of the same points (for repeated fits on slowly changing labels): above
 /// `SvmConfig::working_set_threshold` observations, the first working set is the rows the
 /// previous partition puts within score margin 2 of another region or in another region than
-/// their label, plus a quarter of `SvmConfig::working_set_size` evenly spaced rows. The answer
+/// their label (at most `SvmConfig::working_set_size` of them, evenly spread over those), plus a
+/// quarter of `SvmConfig::working_set_size` evenly spaced rows. The answer
 /// is the same optimum as without the warm start (the working set is only grown until it is
 /// exact; see `docs/partition.md`); only the time differs. A `previous` partition of another
 /// dimension or number of regions is ignored, and at or below the threshold it is not used.
@@ -316,9 +317,11 @@ fn initial_working_set(labels: &[usize], n_regions: usize, size: usize) -> Vec<u
 }
 
 /// The first working set from a previous partition: QP rows (`rows[r]` of `x`) whose score
-/// margin `min_j (score_{y} - score_j)` under `previous` is below 2, plus `size / 4` evenly
-/// spaced rows and the first row of every label they miss.
-fn warm_working_set(
+/// margin `min_j (score_{y} - score_j)` under `previous` is below 2 (at most `size` of them,
+/// evenly spread over those rows), plus `size / 4` evenly spaced rows and the first row of every
+/// label they miss. The cap keeps a previous partition of another scale (a smaller `C`: smaller
+/// weights, so most rows within margin 2) from seeding nearly every row.
+pub(crate) fn warm_working_set(
     x: ArrayView2<f64>,
     rows: &[usize],
     labels: &[usize],
@@ -329,11 +332,16 @@ fn warm_working_set(
     for k in initial_working_set(labels, previous.n_regions(), (size / 4).max(1)) {
         in_set[k] = true;
     }
-    for (r, &t) in rows.iter().enumerate() {
-        let scores = previous.scores(x.row(t));
-        let y = labels[r];
-        let near = (0..scores.len()).any(|j| j != y && scores[y] - scores[j] < 2.0);
-        in_set[r] |= near;
+    let near: Vec<usize> = (0..rows.len())
+        .filter(|&r| {
+            let scores = previous.scores(x.row(rows[r]));
+            let y = labels[r];
+            (0..scores.len()).any(|j| j != y && scores[y] - scores[j] < 2.0)
+        })
+        .collect();
+    let keep = near.len().min(size);
+    for k in 0..keep {
+        in_set[near[k * near.len() / keep]] = true;
     }
     (0..labels.len()).filter(|&r| in_set[r]).collect()
 }

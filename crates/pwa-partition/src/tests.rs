@@ -6,7 +6,7 @@ use ndarray::{Array1, Array2, ArrayView1, array};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::fit::{RawFit, fit_impl, fit_impl_warm};
+use crate::fit::{RawFit, fit_impl, fit_impl_warm, warm_working_set};
 use crate::{PartitionError, SvmConfig, fit_partition, fit_partition_weighted};
 
 fn close(a: f64, b: f64, tol: f64) -> bool {
@@ -742,4 +742,38 @@ fn warm_started_working_set_reaches_the_same_optimum() {
         let raw = compare_working_set(&x, &labels, None, 3, 16, true, Some(previous));
         check_kkt(&raw, 3, SvmConfig::default().bias_regularization, 1e-5);
     }
+}
+
+#[test]
+fn warm_start_from_a_smaller_c_caps_the_first_set_and_reaches_the_same_optimum() {
+    let (x, labels) = noisy_clusters(11, 3, 90);
+    // At a small C the weights are small, so nearly every row is within score margin 2 of
+    // another region: the first set is capped at `size` of them (evenly spread) plus
+    // `size / 4` evenly spaced rows and one per missing label.
+    let loose = SvmConfig {
+        c: 0.01,
+        ..Default::default()
+    };
+    let old = fit_partition(x.view(), &labels, 3, &loose).unwrap();
+    let rows: Vec<usize> = (0..x.nrows()).collect();
+    let near = rows
+        .iter()
+        .filter(|&&t| {
+            let sc = old.partition.scores(x.row(t));
+            (0..3).any(|j| j != labels[t] && sc[labels[t]] - sc[j] < 2.0)
+        })
+        .count();
+    let size = 16;
+    assert!(
+        near > 4 * size,
+        "only {near} rows near: the cap is not exercised"
+    );
+    let first = warm_working_set(x.view(), &rows, &labels, &old.partition, size);
+    assert!(
+        first.len() <= size + size / 4 + 3,
+        "first set {} rows",
+        first.len()
+    );
+    let raw = compare_working_set(&x, &labels, None, 3, size, true, Some(&old.partition));
+    check_kkt(&raw, 3, SvmConfig::default().bias_regularization, 1e-5);
 }
