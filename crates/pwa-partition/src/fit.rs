@@ -238,6 +238,7 @@ pub(crate) fn fit_impl_warm(
         costs: &costs,
         n_regions,
         bias_regularization: config.bias_regularization,
+        linear: None,
     };
     let sol = if rows.len() > config.working_set_threshold && config.working_set_size < rows.len() {
         let previous = previous.filter(|p| p.dim() == d && p.n_regions() == n_regions);

@@ -27,6 +27,21 @@ pub(crate) struct Qp<'a> {
     pub n_regions: usize,
     /// Relative bias regularization eps >= 0.
     pub bias_regularization: f64,
+    /// Hinge terms taken as linear (rows of a working set in their linear regime, see
+    /// [`Qp::solve_working_set`]): added to the objective; `None` for the plain QP.
+    pub linear: Option<&'a Linear>,
+}
+
+/// The sum `sum_{t in L} c_t (1 - (w_{y_t} - w_{j_t}) . z_t - b_{y_t} + b_{j_t})` of linearized
+/// hinge terms, as coefficients on the variables.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Linear {
+    /// Coefficient of `w_{i,k}` at `i * d + k`.
+    pub w: Vec<f64>,
+    /// Coefficient of `b_i`.
+    pub b: Vec<f64>,
+    /// `sum_{t in L} c_t`.
+    pub constant: f64,
 }
 
 /// The QP's solution and Clarabel's certificate.
@@ -63,6 +78,9 @@ pub(crate) struct QpSolution {
     pub working_set_rounds: usize,
     /// Rows in the final working set (all rows for the full solve).
     pub working_set_rows: usize,
+    /// Rows whose hinge the final working-set solve took as linear (0 for the full solve).
+    #[cfg_attr(not(test), allow(dead_code))]
+    pub linearized_rows: usize,
 }
 
 /// A QP in Clarabel's form: `(P, q, A, rhs, cones)`.
@@ -125,6 +143,13 @@ impl Qp<'_> {
 
         let mut q = vec![0.0; n];
         q[n_w + s..].copy_from_slice(self.costs);
+        if let Some(lin) = self.linear {
+            q[..n_w].iter_mut().zip(&lin.w).for_each(|(a, b)| *a += b);
+            q[n_w..n_w + s]
+                .iter_mut()
+                .zip(&lin.b)
+                .for_each(|(a, b)| *a += b);
+        }
 
         // A, column by column; rows within a column are increasing because margin rows are
         // ordered by t, then j.
@@ -244,6 +269,19 @@ impl Qp<'_> {
         max_iterations: u32,
         tolerance: f64,
     ) -> Option<(Array1<f64>, u32, f64)> {
+        self.polish_biases_linear(margins, budget, None, max_iterations, tolerance)
+    }
+
+    /// [`Qp::polish_biases`] with linearized hinge terms `lin = (coefficients of b, constant)`
+    /// added to the hinge loss of the budget row.
+    fn polish_biases_linear(
+        &self,
+        margins: &Array2<f64>,
+        budget: f64,
+        lin: Option<(&[f64], f64)>,
+        max_iterations: u32,
+        tolerance: f64,
+    ) -> Option<(Array1<f64>, u32, f64)> {
         let t_len = self.labels.len();
         let s = self.n_regions;
         let n = s + t_len;
@@ -264,6 +302,12 @@ impl Qp<'_> {
             rowval.push(0);
             nzval.push(1.0);
             self.push_class_column(i, |_| 1.0, &mut rowval, &mut nzval);
+            if let Some((coef, _)) = lin
+                && coef[i] != 0.0
+            {
+                rowval.push(m - 1);
+                nzval.push(coef[i]);
+            }
             colptr.push(rowval.len());
         }
         for t in 0..t_len {
@@ -288,7 +332,7 @@ impl Qp<'_> {
                 }
             }
         }
-        rhs[m - 1] = budget;
+        rhs[m - 1] = budget - lin.map_or(0.0, |(_, c)| c);
         let cones = [
             SupportedConeT::ZeroConeT(1),
             SupportedConeT::NonnegativeConeT(m - 1),
@@ -445,6 +489,7 @@ impl Qp<'_> {
             solve_time,
             working_set_rounds: 0,
             working_set_rows: self.labels.len(),
+            linearized_rows: 0,
         }
     }
 
@@ -466,39 +511,127 @@ impl Qp<'_> {
         Ok(self.finish(stage1, &margins, polished, tolerance))
     }
 
-    /// Rows outside the working set (`in_set[t]` false) whose margin constraint is violated by
-    /// more than `tolerance` at weights (through `margins`) and `biases`: their hinge loss is
-    /// positive, so leaving them out may change the optimum.
+    /// `u_j = 1 - m[t, j] - (b_{y_t} - b_j)` of row `t` at its largest and second largest
+    /// `j != y_t` (`-inf` when there is no second): `(argmax, largest, second)`.
+    fn hinge_terms(
+        &self,
+        margins: &Array2<f64>,
+        biases: &Array1<f64>,
+        t: usize,
+    ) -> (usize, f64, f64) {
+        let y = self.labels[t];
+        let mut best = (usize::MAX, f64::NEG_INFINITY, f64::NEG_INFINITY);
+        for j in (0..self.n_regions).filter(|&j| j != y) {
+            let u = 1.0 - margins[[t, j]] - (biases[y] - biases[j]);
+            if u > best.1 {
+                best = (j, u, best.1);
+            } else if u > best.2 {
+                best.2 = u;
+            }
+        }
+        best
+    }
+
+    /// Moves the rows whose state the point (`margins`, `biases`) contradicts, returns how many
+    /// moved: a row left out ([`RowState::Out`]) with a hinge above `tolerance` enters, as
+    /// [`RowState::Linear`] if deep in the linear regime of one constraint (its largest `u_j`
+    /// at least [`LINEAR_DEPTH`], and that much above every other `u`), else into the QP
+    /// ([`RowState::In`]); a linearized row whose linear term is not its hinge (up to
+    /// `tolerance`) enters the QP. With `shrink`, rows of the QP deep in the linear regime are
+    /// linearized too when any row moved (done once: the state then only moves from `Out` to
+    /// `Linear` to `In`, so the rounds end).
+    fn update_states(
+        &self,
+        margins: &Array2<f64>,
+        biases: &Array1<f64>,
+        state: &mut [RowState],
+        tolerance: f64,
+        shrink: bool,
+        linearize: bool,
+    ) -> usize {
+        let deep =
+            |u: f64, second: f64| linearize && u >= LINEAR_DEPTH && u - second >= LINEAR_DEPTH;
+        let mut moved = 0;
+        for (t, st) in state.iter_mut().enumerate() {
+            let (j, u, second) = self.hinge_terms(margins, biases, t);
+            match *st {
+                RowState::Out if u > tolerance => {
+                    *st = if deep(u, second) {
+                        RowState::Linear(j)
+                    } else {
+                        RowState::In
+                    };
+                    moved += 1;
+                }
+                RowState::Linear(k) => {
+                    let y = self.labels[t];
+                    let uk = 1.0 - margins[[t, k]] - (biases[y] - biases[k]);
+                    if uk < -tolerance || uk < u - tolerance {
+                        *st = RowState::In;
+                        moved += 1;
+                    }
+                }
+                _ => {}
+            }
+        }
+        if shrink && moved > 0 {
+            for (t, st) in state.iter_mut().enumerate() {
+                if *st == RowState::In {
+                    let (j, u, second) = self.hinge_terms(margins, biases, t);
+                    if deep(u, second) {
+                        *st = RowState::Linear(j);
+                    }
+                }
+            }
+        }
+        moved
+    }
+
+    /// Rows of state `Out` whose margin constraint is violated by more than `tolerance` at
+    /// weights (through `margins`) and `biases`, or of state `Linear` whose linear term is not
+    /// their hinge: leaving them as they are may change the optimum.
     fn violators(
         &self,
         margins: &Array2<f64>,
         biases: &Array1<f64>,
-        in_set: &[bool],
+        state: &[RowState],
         tolerance: f64,
     ) -> Vec<usize> {
         (0..self.labels.len())
             .filter(|&t| {
-                let y = self.labels[t];
-                !in_set[t]
-                    && (0..self.n_regions).any(|j| {
-                        j != y && margins[[t, j]] + biases[y] - biases[j] < 1.0 - tolerance
-                    })
+                let (_, u, _) = self.hinge_terms(margins, biases, t);
+                match state[t] {
+                    RowState::Out => u > tolerance,
+                    RowState::Linear(k) => {
+                        let y = self.labels[t];
+                        let uk = 1.0 - margins[[t, k]] - (biases[y] - biases[k]);
+                        uk < -tolerance || uk < u - tolerance
+                    }
+                    RowState::In => false,
+                }
             })
             .collect()
     }
 
     /// The same QP solved exactly on a working set of rows, grown until it is optimal for all.
     ///
-    /// The QP restricted to a subset of rows is a relaxation (fewer hinge terms, each >= 0).
-    /// If its solution has zero hinge loss on every row left out (margin >= 1 up to
-    /// `tolerance`), it is feasible for the full QP with the same objective, hence optimal, and
-    /// zero multipliers on the rows left out complete the KKT point. Otherwise the violators
-    /// join the set and it is solved again. The bias polish runs on the working set; its
-    /// feasible set contains the full polish's (the full hinge loss is at least the set's), so
-    /// its least-norm biases are the full polish's as soon as they leave every outside row at
-    /// zero hinge: otherwise those rows join and the polish runs again (the stage-1 point stays
-    /// optimal: the rows that join have zero stage-1 hinge). The acceptance test of the polish
-    /// and the objective are evaluated on all rows.
+    /// Each row is in the QP, left out, or linearized: its hinge `max(0, max_j u_j)` replaced
+    /// by the one term `u_j` it takes (a row deep on the wrong side of one margin constraint,
+    /// whose multiplier is then `c_t`; the terms of all such rows sum to one linear function of
+    /// `(W, b)`). Each replacement is a lower bound of the row's hinge (0 <= hinge,
+    /// `u_j <= hinge`), so the problem solved is a relaxation of the full QP; if its solution
+    /// leaves every row left out at zero hinge (margin >= 1 up to `tolerance`) and every
+    /// linearized row's hinge equal to its term (up to `tolerance`), it has the same objective
+    /// in the full QP, hence is its optimum, and the multipliers (0 outside, `c_t` on the
+    /// linearized term) complete a KKT point. Otherwise the rows that contradict it move
+    /// (see [`Qp::update_states`]) and it is solved again. The bias polish runs on the same
+    /// relaxation (the linearized terms in its budget row); its feasible set contains the full
+    /// polish's, so its least-norm biases are the full polish's as soon as they leave every row
+    /// as the stage-1 point does: otherwise those rows join the QP and the polish runs again
+    /// (the stage-1 point stays optimal: the rows that join have their stage-1 hinge). The
+    /// acceptance test of the polish and the objective are evaluated on all rows. If a
+    /// relaxation with linearized rows fails to solve (e.g. unbounded biases without
+    /// `bias_regularization`), its linearized rows join the QP.
     pub fn solve_working_set(
         &self,
         initial: &[usize],
@@ -507,45 +640,73 @@ impl Qp<'_> {
         polish: bool,
     ) -> Result<QpSolution, PartitionError> {
         let t_len = self.labels.len();
-        let mut in_set = vec![false; t_len];
+        let s = self.n_regions;
+        let mut state = vec![RowState::Out; t_len];
         for &t in initial {
-            in_set[t] = true;
+            state[t] = RowState::In;
         }
+        let mut linearize = self.bias_regularization > 0.0;
         let mut rounds = 0usize;
         let mut iterations = 0u32;
         let mut solve_time = 0.0;
         loop {
             rounds += 1;
-            let sub = SubProblem::gather(self, &in_set);
+            let sub = SubProblem::gather(self, &state);
             let sub_qp = sub.qp(self);
-            let mut stage1 = sub_qp.stage1(max_iterations, tolerance)?;
+            let mut stage1 = match sub_qp.stage1(max_iterations, tolerance) {
+                Ok(st) => st,
+                Err(_) if !sub.linear_rows.is_empty() => {
+                    linearize = false;
+                    state.iter_mut().for_each(|st| {
+                        if matches!(st, RowState::Linear(_)) {
+                            *st = RowState::In;
+                        }
+                    });
+                    continue;
+                }
+                Err(e) => return Err(e),
+            };
             iterations += stage1.iterations;
             solve_time += stage1.solve_time;
             let margins = self.weight_margins(&stage1.weights);
-            let missing = self.violators(&margins, &stage1.biases, &in_set, tolerance);
-            if !missing.is_empty() {
-                for t in missing {
-                    in_set[t] = true;
-                }
+            if self.update_states(
+                &margins,
+                &stage1.biases,
+                &mut state,
+                tolerance,
+                rounds == 1,
+                linearize,
+            ) > 0
+            {
                 continue;
             }
-            let stage1_rows = sub.rows.clone();
+            let stage1_sub = sub;
             let mut polished = None;
-            let mut sub = sub;
+            let mut sub = SubProblem::gather(self, &state);
             let mut polishing = polish;
             while polishing {
                 let sub_qp = sub.qp(self);
                 let sub_margins = sub_qp.weight_margins(&stage1.weights);
-                let budget = sub_qp.polish_budget(&sub_margins, &stage1.biases, tolerance);
-                let Some((b, it, time)) =
-                    sub_qp.polish_biases(&sub_margins, budget, max_iterations, tolerance)
-                else {
+                let (coef, constant) = sub.linear_bias_terms(self, &margins);
+                let lin_at = |b: &Array1<f64>| {
+                    constant + coef.iter().zip(b).map(|(c, b)| c * b).sum::<f64>()
+                };
+                let hinge = sub_qp.hinge(&sub_margins, &stage1.biases) + lin_at(&stage1.biases);
+                let budget = hinge + tolerance * (1.0 + hinge);
+                let lin = (!sub.linear_rows.is_empty()).then_some((coef.as_slice(), constant));
+                let Some((b, it, time)) = sub_qp.polish_biases_linear(
+                    &sub_margins,
+                    budget,
+                    lin,
+                    max_iterations,
+                    tolerance,
+                ) else {
                     polishing = false;
                     continue;
                 };
                 iterations += it;
                 solve_time += time;
-                let missing = self.violators(&margins, &b, &in_set, tolerance);
+                let missing = self.violators(&margins, &b, &state, tolerance);
                 if missing.is_empty() {
                     polished = Some((b, 0, 0.0));
                     polishing = false;
@@ -553,24 +714,45 @@ impl Qp<'_> {
                 }
                 rounds += 1;
                 for t in missing {
-                    in_set[t] = true;
+                    state[t] = RowState::In;
                 }
-                sub = SubProblem::gather(self, &in_set);
+                sub = SubProblem::gather(self, &state);
             }
-            let mut alpha = Array2::zeros((t_len, self.n_regions));
-            for (r, &t) in stage1_rows.iter().enumerate() {
+            let mut alpha = Array2::zeros((t_len, s));
+            for (r, &t) in stage1_sub.rows.iter().enumerate() {
                 alpha.row_mut(t).assign(&stage1.alpha.row(r));
+            }
+            for &(t, j) in &stage1_sub.linear_rows {
+                alpha[[t, j]] = self.costs[t];
             }
             stage1.alpha = alpha;
             stage1.iterations = iterations;
             stage1.solve_time = solve_time;
+            stage1.dual_objective += stage1_sub.linear.constant;
             let mut solution = self.finish(stage1, &margins, polished, tolerance);
             solution.working_set_rounds = rounds;
             solution.working_set_rows = sub.rows.len();
+            solution.linearized_rows = sub.linear_rows.len();
             return Ok(solution);
         }
     }
 }
+
+/// A row's place in the working-set solve ([`Qp::solve_working_set`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RowState {
+    /// Left out (its hinge taken as 0).
+    Out,
+    /// In the QP.
+    In,
+    /// Its hinge taken as the one term `u_j` of this `j`.
+    Linear(usize),
+}
+
+/// A row outside the QP whose hinge's largest term `u_j` is at least this, and this much above
+/// every other term, is linearized (in margins of the standardized problem: it lies half a
+/// margin past its constraint, so the next rounds' small moves keep it in the linear regime).
+const LINEAR_DEPTH: f64 = 0.5;
 
 /// A stage-1 solution before the bias polish.
 struct Stage1 {
@@ -585,33 +767,78 @@ struct Stage1 {
     dual_residual: f64,
 }
 
-/// The rows of a working set, gathered into their own arrays.
+/// The rows of a working set, gathered into their own arrays, and its linearized rows.
 struct SubProblem {
     /// Indices of the rows in the full QP, increasing.
     rows: Vec<usize>,
     z: Array2<f64>,
     labels: Vec<usize>,
     costs: Vec<f64>,
+    /// Linearized rows `(t, j)`, increasing in `t`.
+    linear_rows: Vec<(usize, usize)>,
+    /// Their terms' sum.
+    linear: Linear,
 }
 
 impl SubProblem {
-    fn gather(full: &Qp<'_>, in_set: &[bool]) -> Self {
-        let rows: Vec<usize> = (0..in_set.len()).filter(|&t| in_set[t]).collect();
+    fn gather(full: &Qp<'_>, state: &[RowState]) -> Self {
+        let rows: Vec<usize> = (0..state.len())
+            .filter(|&t| state[t] == RowState::In)
+            .collect();
+        let linear_rows: Vec<(usize, usize)> = state
+            .iter()
+            .enumerate()
+            .filter_map(|(t, st)| match st {
+                RowState::Linear(j) => Some((t, *j)),
+                _ => None,
+            })
+            .collect();
+        let (s, d) = (full.n_regions, full.z.ncols());
+        let mut linear = Linear {
+            w: vec![0.0; s * d],
+            b: vec![0.0; s],
+            constant: 0.0,
+        };
+        for &(t, j) in &linear_rows {
+            let (y, c) = (full.labels[t], full.costs[t]);
+            for k in 0..d {
+                let v = c * full.z[[t, k]];
+                linear.w[y * d + k] -= v;
+                linear.w[j * d + k] += v;
+            }
+            linear.b[y] -= c;
+            linear.b[j] += c;
+            linear.constant += c;
+        }
         SubProblem {
             z: full.z.select(ndarray::Axis(0), &rows),
             labels: rows.iter().map(|&t| full.labels[t]).collect(),
             costs: rows.iter().map(|&t| full.costs[t]).collect(),
             rows,
+            linear_rows,
+            linear,
         }
     }
 
-    fn qp(&self, full: &Qp<'_>) -> Qp<'_> {
+    fn qp<'a>(&'a self, full: &Qp<'_>) -> Qp<'a> {
         Qp {
             z: self.z.view(),
             labels: &self.labels,
             costs: &self.costs,
             n_regions: full.n_regions,
             bias_regularization: full.bias_regularization,
+            linear: (!self.linear_rows.is_empty()).then_some(&self.linear),
         }
+    }
+
+    /// The linearized terms' sum at fixed weights (through the full QP's `margins`) as a
+    /// function of the biases: `(coefficient of each b_i, constant)`.
+    fn linear_bias_terms(&self, full: &Qp<'_>, margins: &Array2<f64>) -> (Vec<f64>, f64) {
+        let constant = self
+            .linear_rows
+            .iter()
+            .map(|&(t, j)| full.costs[t] * (1.0 - margins[[t, j]]))
+            .sum();
+        (self.linear.b.clone(), constant)
     }
 }

@@ -688,6 +688,8 @@ fn working_set_adds_the_violators_the_first_set_misses() {
             sol.working_set_rows
         );
         assert!(sol.working_set_rows < x.nrows(), "every row was needed");
+        // Rows deep on the wrong side of one margin were linearized, not solved in the QP.
+        assert!(sol.linearized_rows > 0, "no row was linearized");
         check_kkt(&raw, 3, SvmConfig::default().bias_regularization, 1e-5);
     }
 }
