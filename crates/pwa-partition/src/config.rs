@@ -39,8 +39,9 @@ pub struct SvmConfig {
     pub tolerance: f64,
     /// Above this many observations (rows of positive weight) the QP is solved exactly on a
     /// working set: first on `working_set_size` evenly spaced rows, then grown by every row
-    /// whose margin constraint the working-set solution violates, until none is (the optimum of
-    /// the full QP, see `docs/partition.md`). At or below it, one solve on all rows.
+    /// whose margin constraint the working-set solution violates (rows deep on the wrong side of
+    /// one margin enter as one linear term instead), until none is (the optimum of the full QP,
+    /// see `docs/partition.md`). At or below it, one solve on all rows.
     /// `usize::MAX` switches the working set off. Default `4000`.
     pub working_set_threshold: usize,
     /// Rows of the first working set (>= 1). Default `2000`.
