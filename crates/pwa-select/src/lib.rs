@@ -53,7 +53,9 @@ use serde::{Deserialize, Serialize};
 pub use generate::{
     CandidateGenerator, GeneratedSelection, GenerationRequest, select_with_generator,
 };
-pub use path::{PathPoint, PricedSelection, SelectionPath, select_priced, selection_path};
+pub use path::{
+    PathPoint, PathSolver, PricedSelection, SelectionPath, select_priced, selection_path,
+};
 pub use solve::{select, select_matrix_free};
 
 /// Which solver [`select`] uses.

@@ -186,6 +186,50 @@ fn check_price(lambda: f64) -> Result<(), SelectError> {
     }
 }
 
+/// The constrained program (eq. 8) at `s = 1, 2, ...`, one budget per call, each solve
+/// warm-started from the selection at the budget before: the solver of [`selection_path`], for
+/// a caller that decides as it goes how far to go (the validation folds of
+/// `pwa_ident::structure`, which stop early).
+pub struct PathSolver<'a> {
+    inner: Solver<'a>,
+}
+
+impl<'a> PathSolver<'a> {
+    /// A solver over the dense `N x T` matrix `loss` with `config`'s settings (`config.modes` is
+    /// ignored: the budgets are `1, 2, ...`).
+    pub fn new(loss: ArrayView2<'a, f64>, config: &SelectConfig) -> Self {
+        PathSolver {
+            inner: Solver::new(loss, config),
+        }
+    }
+
+    /// Solves at the next budget `s = solved() + 1` and returns its certified selection.
+    ///
+    /// Errors: `s` above the number of candidates, and those of [`crate::select`].
+    pub fn next_budget(&mut self) -> Result<&Selection, SelectError> {
+        let n = self.inner.src.n();
+        if self.solved() >= n {
+            return Err(SelectError::InvalidConfig {
+                parameter: "max_modes",
+                reason: format!("every budget up to the number of candidates ({n}) is solved"),
+            });
+        }
+        self.inner.step()?;
+        self.inner
+            .points
+            .last()
+            .ok_or_else(|| SelectError::InvalidConfig {
+                parameter: "max_modes",
+                reason: "no budget was solved".into(),
+            })
+    }
+
+    /// The budgets solved so far.
+    pub fn solved(&self) -> usize {
+        self.inner.points.len()
+    }
+}
+
 /// Solves the constrained program at `s = 1, 2, ...` (warm-started) while `more` says so.
 struct Solver<'a> {
     src: Source<'a>,

@@ -175,3 +175,34 @@ fn bad_budgets_and_prices_are_named() {
     let path = selection_path(loss.view(), &cfg, 2).unwrap();
     assert!(path.priced(-0.5).is_err());
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(16))]
+
+    /// `PathSolver` one budget at a time is the path: each budget's cost is the brute-force
+    /// optimum and the path's; after `N` budgets a further one is refused, naming `max_modes`.
+    #[test]
+    fn the_path_solver_solves_one_budget_at_a_time(
+        seed in 0u64..1000,
+        n in 2usize..6,
+        t in 3usize..10,
+        discrete in any::<bool>(),
+    ) {
+        let loss = instance(seed, n, t, discrete);
+        let cfg = SelectConfig::default();
+        let path = selection_path(loss.view(), &cfg, n).unwrap();
+        let mut solver = pwa_select::PathSolver::new(loss.view(), &cfg);
+        for s in 1..=n {
+            let c = solver.next_budget().unwrap().integer_cost;
+            prop_assert_eq!(solver.solved(), s);
+            prop_assert!((c - path.points[s - 1].selection.integer_cost).abs() <= 1e-9);
+            prop_assert!((c - brute_constrained(&loss, s, None)).abs() <= 1e-6 * c.max(1.0));
+        }
+        let err = solver.next_budget().err();
+        prop_assert!(
+            matches!(err, Some(SelectError::InvalidConfig { parameter: "max_modes", .. })),
+            "{:?}",
+            err
+        );
+    }
+}
