@@ -17,7 +17,7 @@ use pwa_ident::arx::{ArxConfig, identify};
 use pwa_ident::order::{Order, order_path};
 use pwa_ident::ss::{SsConfig, identify_ss};
 use pwa_ident::structure::{
-    ChoiceRule, ModesPoint, Pipeline, StructureConfig, SwitchIntervals, modes_path,
+    ChoiceRule, EarlyStop, ModesPoint, Pipeline, StructureConfig, SwitchIntervals, modes_path,
     structure_arx_data,
 };
 use pwa_ident::synth::{SsSpec, ss_data};
@@ -31,9 +31,31 @@ pub struct Args {
     /// Noise levels (standard deviation as a fraction of the noise-free output's).
     #[arg(long, value_delimiter = ',', default_value = "0.01,0.05")]
     noise: Vec<f64>,
-    /// Seeds per (s, noise): 0..SEEDS.
+    /// Seeds per (s, noise): FIRST..FIRST+SEEDS (the set's seed is 1000 s + 100 noise index +
+    /// seed).
     #[arg(long, default_value_t = 2)]
     seeds: u64,
+    /// First seed per (s, noise).
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
+    /// `StructureConfig::patience` of the paths (0: validate every s; default: the library's).
+    #[arg(long)]
+    patience: Option<usize>,
+    /// Identify on all the data at every s (`StructureConfig::fit_every_s`: the BIC at every
+    /// s; default: only at s = 1 and the chosen s, and the `bic` column is then `-`).
+    #[arg(long)]
+    fit_every_s: bool,
+    /// `StructureConfig::early_stop` = `EarlyStop::TurnedUp` (default: the library's,
+    /// `Settled`).
+    #[arg(long)]
+    turned_up: bool,
+    /// PWARX: no partition refinement in the validation folds' fits
+    /// (`StructureConfig::fold_refinement = false`).
+    #[arg(long)]
+    no_fold_refinement: bool,
+    /// `StructureConfig::validation_integer_time` (seconds; default: the library's).
+    #[arg(long)]
+    validation_integer_time: Option<f64>,
     /// Share of the smallest mode.
     #[arg(long, default_value_t = 0.05)]
     smallest: f64,
@@ -81,12 +103,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.ss {
         return run_ss(&args);
     }
-    let cfg = StructureConfig {
-        max_modes: args.max_modes,
-        folds: args.folds,
-        switch_intervals: switch_intervals(&args),
-        ..StructureConfig::default()
-    };
+    let cfg = structure_config(&args, args.max_modes);
     let spec = RegressorSpec::new(1, 0, 1);
     let arx = |s: usize| {
         let mut c = ArxConfig::new(spec, s);
@@ -123,7 +140,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .collect();
     for &s_true in &args.modes {
         for (ni, &noise) in args.noise.iter().enumerate() {
-            for seed in 0..args.seeds {
+            for seed in args.first_seed..args.first_seed + args.seeds {
                 let set_seed = 1000 * s_true as u64 + 100 * ni as u64 + seed;
                 let data = structure_arx_data(
                     s_true,
@@ -157,12 +174,39 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     }
                 }
                 let path = out.path.seconds;
+                if args.verbose {
+                    println!(
+                        "      seconds: path {path:.2} = fits on all the data {:.2} + cost path \
+                         {:.2} + validation {:.2} (s = 1..={}); one fit at the true s {fit:.2}",
+                        out.path.fit_seconds,
+                        out.path.selection_seconds,
+                        out.path.validation_seconds,
+                        out.path.validated
+                    );
+                    let v: Vec<String> = out
+                        .path
+                        .points
+                        .iter()
+                        .map(|p| {
+                            format!(
+                                "{:.2}/{:.2}",
+                                p.validation_seconds.0, p.validation_seconds.1
+                            )
+                        })
+                        .collect();
+                    println!(
+                        "      validation seconds per s (all / selection): {}",
+                        v.join(" ")
+                    );
+                }
+                // The least criterion, when every s was fitted on all the data (0 otherwise).
                 let bic = out
                     .path
                     .points
                     .iter()
-                    .filter_map(|p| Some((p.criterion?, p.modes)))
-                    .min_by(|a, b| a.0.total_cmp(&b.0))
+                    .map(|p| Some((p.criterion?, p.modes)))
+                    .collect::<Option<Vec<_>>>()
+                    .and_then(|v| v.into_iter().min_by(|a, b| a.0.total_cmp(&b.0)))
                     .map_or(0, |b| b.1);
                 let rule = match out.path.rule {
                     ChoiceRule::OneStandardError => "one-se",
@@ -222,12 +266,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// The state-space family (`--ss`).
 fn run_ss(args: &Args) -> anyhow::Result<()> {
-    let cfg = StructureConfig {
-        max_modes: 4,
-        folds: args.folds,
-        switch_intervals: switch_intervals(args),
-        ..StructureConfig::default()
-    };
+    let cfg = structure_config(args, 4);
     let base = SsConfig {
         order: 2,
         segment: 20,
@@ -250,7 +289,7 @@ fn run_ss(args: &Args) -> anyhow::Result<()> {
         .collect();
     for s_true in [2usize, 3] {
         for (ni, &noise) in args.noise.iter().enumerate() {
-            for seed in 0..args.seeds {
+            for seed in args.first_seed..args.first_seed + args.seeds {
                 let set_seed = 1000 * s_true as u64 + 100 * ni as u64 + seed;
                 let spec = SsSpec {
                     modes: s_true,
@@ -343,6 +382,28 @@ fn run_ss(args: &Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// The path settings of the command line.
+fn structure_config(args: &Args, max_modes: usize) -> StructureConfig {
+    let d = StructureConfig::default();
+    StructureConfig {
+        max_modes,
+        folds: args.folds,
+        switch_intervals: switch_intervals(args),
+        patience: args.patience.unwrap_or(d.patience),
+        fit_every_s: args.fit_every_s,
+        early_stop: if args.turned_up {
+            EarlyStop::TurnedUp
+        } else {
+            d.early_stop
+        },
+        fold_refinement: !args.no_fold_refinement,
+        validation_integer_time: args
+            .validation_integer_time
+            .unwrap_or(d.validation_integer_time),
+        ..d
+    }
 }
 
 fn switch_intervals(args: &Args) -> SwitchIntervals {

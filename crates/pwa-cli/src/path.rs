@@ -192,9 +192,16 @@ pub fn identify_auto(
     max: usize,
     columns: DataColumns,
 ) -> anyhow::Result<usize> {
+    // `pwa path` writes the whole table: every s validated and fitted on all the data (its
+    // criterion); `pwa identify --modes auto` stops the validation early and fits on all the
+    // data at s = 1 and the chosen s only (`StructureConfig::patience`, `fit_every_s`).
+    let whole = args.table.table;
+    let defaults = structure_config(args);
     let config = StructureConfig {
         max_modes: max,
-        ..structure_config(args)
+        patience: if whole { 0 } else { defaults.patience },
+        fit_every_s: whole,
+        ..defaults
     };
     let ModesChoice {
         path,

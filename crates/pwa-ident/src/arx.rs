@@ -21,13 +21,13 @@ use std::time::Instant;
 
 use faer::Mat;
 use ndarray::{Array2, ArrayView2};
-use pwa_core::{ArxSubmodel, Dataset, Partition, PwaModel, PwarxModel, RegressorSpec};
+use pwa_core::{ArxSubmodel, Dataset, Partition, PwaModel, PwarxModel, RegressorSpec, Regressors};
 use pwa_partition::{SvmConfig, fit_partition, fit_partition_warm};
 use pwa_select::{SelectConfig, Selection, select, select_matrix_free};
 use serde::{Deserialize, Serialize};
 
 use crate::IdentError;
-use crate::candidates::{CandidateConfig, Sampling, fit_candidates, truncated_lstsq};
+use crate::candidates::{CandidateConfig, Candidates, Sampling, fit_candidates, truncated_lstsq};
 use crate::loss::{CandidateLosses, LossKind, loss_matrix, observation_loss};
 
 /// Settings of [`identify`]; validated once before any work.
@@ -310,7 +310,27 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
         timings.selection = t0.elapsed().as_secs_f64();
         sel
     };
+    let lp = (candidates_in_lp, pricing_rounds);
+    identify_selected(data, config, reg, cands, selection, lp, timings, start)
+}
 
+/// The stages of [`identify`] after the selection (assignment, partition, refit, refinement),
+/// from the regressors of `data`, its candidates and a selection among them:
+/// `crate::structure` computes one selection path per validation fold and finishes each `s`
+/// here. `lp` is `(candidates_in_lp, pricing_rounds)` of the report.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn identify_selected(
+    data: &Dataset,
+    config: &ArxConfig,
+    reg: Regressors,
+    cands: Candidates,
+    selection: Selection,
+    lp: (usize, usize),
+    mut timings: StageTimings,
+    start: Instant,
+) -> Result<(PwaModel, ArxReport), IdentError> {
+    let (candidates_in_lp, pricing_rounds) = lp;
+    let (t, m) = reg.matrix.dim();
     // Drop selected candidates that explain no observation, renumber the modes.
     let n_sel = selection.selected.len();
     let mut raw_counts = vec![0usize; n_sel];

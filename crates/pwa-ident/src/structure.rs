@@ -6,9 +6,14 @@
 //! * Cost path: the loss matrix of the pipeline's candidates on all the data, and
 //!   [`pwa_select::selection_path`] on it (eq. 8 at `s = 1..=max`, warm-started, certified).
 //! * Validation: the trials are dealt into `K = min(folds, trials)` folds (trial `i` into fold
-//!   `i mod K`; a trial is never split). For every fold and every `s` the pipeline identifies
-//!   a model on the other folds' trials ([`crate::arx::identify`] or [`crate::identify_ss`],
-//!   unchanged) and predicts one step ahead on each held-out trial; a trial's error is its
+//!   `i mod K`; a trial is never split). For every fold and every `s` a model is identified on
+//!   the other folds' trials only and predicts one step ahead on each held-out trial. PWARX:
+//!   per fold, the regressors, candidates and loss matrix of its training trials once, one
+//!   warm-started selection path over `s` ([`PathSolver`]), and for each `s` the stages of
+//!   [`crate::arx::identify`] after the selection on that path's selection (the pipeline's
+//!   own code); state space: [`crate::identify_ss`] per fold and `s`, unchanged. The
+//!   validation stops early once the choice has settled ([`StructureConfig::patience`]).
+//!   A trial's error is its
 //!   mean squared one-step error over its sample intervals and outputs, each output divided by
 //!   its variance over all the data (so outputs of different scales weigh alike). With a
 //!   state-only partition ([`SwitchIntervals::Auto`]), the intervals whose two end states lie in
@@ -18,7 +23,8 @@
 //!   mode, `docs/structure.md`). The error over every interval is reported beside it.
 //!   `validation_error(s)` is the mean over trials, `validation_se(s)` the standard error of
 //!   that mean (`sd / sqrt(trials)`).
-//! * Criterion (BIC): the model identified on all the data at `s`, its one-step residuals
+//! * Criterion (BIC): the model identified on all the data at `s` (at `s = 1` and the chosen
+//!   `s`, or every `s` with [`StructureConfig::fit_every_s`] or one trial), its one-step residuals
 //!   normalized as above, `n ln(RSS / n) + k ln n` with `n` residuals and `k` parameters (the
 //!   submodels' entries plus `(s - 1)(d + 1)` for the partition's hyperplanes in dimension `d`).
 //! * Choice: `s_best` minimises the validation error; the chosen `s` is the smallest whose
@@ -32,14 +38,14 @@ use std::time::Instant;
 
 use ndarray::Array2;
 use pwa_core::{Dataset, PwaModel, Trial};
-use pwa_select::{SelectConfig, SelectionPath, selection_path};
+use pwa_select::{PathSolver, SelectConfig, Selection, SelectionPath, selection_path};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::IdentError;
-use crate::arx::{ArxConfig, ArxReport, identify};
+use crate::arx::{ArxConfig, ArxReport, StageTimings, identify};
 use crate::candidates::fit_candidates;
 use crate::loss::loss_matrix;
 use crate::ss::{SsConfig, SsLoss, SsReport, identify_ss, ss_candidates};
@@ -87,10 +93,14 @@ impl Pipeline {
     /// selection limited to [`VALIDATION_INTEGER_TIME`] seconds (an unproved integer solution
     /// there changes a held-out error, not a certificate the user sees).
     pub(crate) fn for_validation(self) -> Pipeline {
+        self.capped(VALIDATION_INTEGER_TIME)
+    }
+
+    /// The same settings with the selection's branch-and-bound limited to `seconds` (PWARX).
+    fn capped(self, seconds: f64) -> Pipeline {
         match self {
             Pipeline::Arx(mut c) => {
-                c.select.integer_time_limit =
-                    c.select.integer_time_limit.min(VALIDATION_INTEGER_TIME);
+                c.select.integer_time_limit = c.select.integer_time_limit.min(seconds);
                 Pipeline::Arx(c)
             }
             // The state-space pipeline's selection settings are fixed by `SsConfig`.
@@ -177,6 +187,26 @@ pub struct StructureConfig {
     /// Which held-out sample intervals the validation error scores (default
     /// [`SwitchIntervals::Auto`]).
     pub switch_intervals: SwitchIntervals,
+    /// Early stop of the validation (default 2; 0 validates every `s`): the larger `s` are not
+    /// validated once the last `patience` values of `s` meet [`StructureConfig::early_stop`]'s
+    /// test and the certified cost fell by at most a half at each of them.
+    pub patience: usize,
+    /// Which early stop `patience` applies (default [`EarlyStop::Settled`]); either waits for
+    /// the certified cost path to level off as well ([`LEVELLED_COST_RATIO`]).
+    pub early_stop: EarlyStop,
+    /// PWARX: the validation folds' fits run the partition refinement
+    /// (`ArxConfig::partition_refinement`) as the user's settings say (default `true`); `false`
+    /// skips it in the fold fits only (an approximation: the fold models are then the
+    /// pipeline's without that stage).
+    pub fold_refinement: bool,
+    /// Identify a model on all the data at every `s` of the path (its training error and
+    /// criterion at every `s`; default `false`: only at `s = 1` and the chosen `s`). With one
+    /// trial every `s` is fitted regardless (the choice is the least criterion).
+    pub fit_every_s: bool,
+    /// Seconds the branch-and-bound of each selection of the validation folds and of the cost
+    /// path may take (default [`VALIDATION_INTEGER_TIME`]; the user's limit when lower; 0: the
+    /// certified LP and its rounding only). The fit at the chosen `s` keeps the user's limit.
+    pub validation_integer_time: f64,
 }
 
 /// Which held-out sample intervals the validation error scores: a state-space interval
@@ -207,6 +237,11 @@ impl Default for StructureConfig {
             folds: 5,
             se_factor: 1.0,
             switch_intervals: SwitchIntervals::Auto,
+            patience: 2,
+            early_stop: EarlyStop::Settled,
+            fold_refinement: true,
+            fit_every_s: false,
+            validation_integer_time: VALIDATION_INTEGER_TIME,
         }
     }
 }
@@ -232,8 +267,29 @@ impl StructureConfig {
                 reason: format!("must be finite and >= 0, got {}", self.se_factor),
             });
         }
+        let t = self.validation_integer_time;
+        if !(t.is_finite() && t >= 0.0) {
+            return Err(IdentError::InvalidSetting {
+                name: "validation_integer_time",
+                reason: format!("must be finite and >= 0, got {t}"),
+            });
+        }
         Ok(())
     }
+}
+
+/// When the validation stops before `max_modes` ([`StructureConfig::patience`] values of `s`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EarlyStop {
+    /// After `patience` values of `s` that neither changed the rule's choice nor lowered the
+    /// least error by more than `se_factor` of its standard error (the error has turned up or
+    /// levelled off). The default.
+    #[default]
+    Settled,
+    /// After `patience` values of `s` past the least error whose errors all exceed the
+    /// one-standard-error rule's limit (the held-out error has turned up).
+    TurnedUp,
 }
 
 /// How the suggested `s` was chosen.
@@ -287,6 +343,9 @@ pub struct ModesPoint {
     pub switch_intervals: usize,
     /// Why identifications at this `s` failed (fold, error), if any did.
     pub failures: Vec<String>,
+    /// Seconds of the validation at this `s` (every fold), and of it the selections.
+    #[serde(default)]
+    pub validation_seconds: (f64, f64),
 }
 
 /// The path over the number of modes, with the suggested `s`.
@@ -306,8 +365,18 @@ pub struct ModesPath {
     pub config: StructureConfig,
     /// What the user should know (e.g. the one-trial fallback).
     pub warnings: Vec<String>,
+    /// The largest `s` validated (`max_modes` unless the validation stopped early,
+    /// [`StructureConfig::patience`]; 0 with one trial).
+    #[serde(default)]
+    pub validated: usize,
     /// Seconds of the selection path on all the data.
     pub selection_seconds: f64,
+    /// Seconds of the validation (every fold and `s`).
+    #[serde(default)]
+    pub validation_seconds: f64,
+    /// Seconds of the identifications on all the data.
+    #[serde(default)]
+    pub fit_seconds: f64,
     /// Seconds of the whole path (every fit).
     pub seconds: f64,
 }
@@ -441,6 +510,8 @@ pub(crate) struct HeldOut {
     pub switch_intervals: usize,
     /// Why fits or predictions failed (fold, reason).
     pub failures: Vec<String>,
+    /// Seconds of the fold fits, and of them the selections (PWARX shared folds only).
+    pub seconds: (f64, f64),
 }
 
 /// Trial-wise held-out one-step errors of `pipeline` over `k` folds (trial `i` in fold
@@ -455,46 +526,213 @@ pub(crate) fn held_out_errors(
     var: &[f64],
     switches: SwitchIntervals,
 ) -> Result<HeldOut, IdentError> {
-    let trials = data.trials();
-    let q = var.len().max(1) as f64;
-    let mut out = HeldOut {
-        errors: vec![None; trials.len()],
-        all_intervals: vec![None; trials.len()],
-        switch_intervals: 0,
-        failures: Vec::new(),
-    };
+    let mut out = HeldOut::new(data.trials().len());
     for fold in 0..k {
-        let train: Vec<Trial> = (0..trials.len())
-            .filter(|i| i % k != fold)
-            .map(|i| trials[i].clone())
-            .collect();
-        let train = Dataset::new(train)?;
+        let train = training_trials(data, k, fold)?;
         match pipeline.identify(&train) {
-            Ok((model, _)) => {
-                for i in (0..trials.len()).filter(|i| i % k == fold) {
-                    let one = Dataset::new(vec![trials[i].clone()])?;
-                    let Some(rows) = interval_errors(&model, &one, var, switches) else {
-                        out.failures
-                            .push(format!("fold {fold}: no finite prediction of trial {i}"));
-                        continue;
-                    };
-                    let total: f64 = rows.iter().map(|r| r.0).sum();
-                    out.all_intervals[i] = Some(total / (rows.len() as f64 * q));
-                    let kept: Vec<f64> = rows.iter().filter(|r| !r.1).map(|r| r.0).collect();
-                    out.switch_intervals += rows.len() - kept.len();
-                    if kept.is_empty() {
-                        out.failures.push(format!(
-                            "fold {fold}: every interval of trial {i} holds a switch"
-                        ));
-                    } else {
-                        out.errors[i] = Some(kept.iter().sum::<f64>() / (kept.len() as f64 * q));
-                    }
-                }
-            }
+            Ok((model, _)) => out.score(&model, data, k, fold, var, switches)?,
             Err(e) => out.failures.push(format!("fold {fold}: {e}")),
         }
     }
     Ok(out)
+}
+
+/// The trials of `data` outside fold `fold` of `k` (trial `i` is in fold `i mod k`).
+pub(crate) fn training_trials(
+    data: &Dataset,
+    k: usize,
+    fold: usize,
+) -> Result<Dataset, IdentError> {
+    let trials = data.trials();
+    let train: Vec<Trial> = (0..trials.len())
+        .filter(|i| i % k != fold)
+        .map(|i| trials[i].clone())
+        .collect();
+    Ok(Dataset::new(train)?)
+}
+
+impl HeldOut {
+    fn new(trials: usize) -> Self {
+        HeldOut {
+            errors: vec![None; trials],
+            all_intervals: vec![None; trials],
+            switch_intervals: 0,
+            failures: Vec::new(),
+            seconds: (0.0, 0.0),
+        }
+    }
+
+    /// Scores `model`, identified on the trials outside fold `fold` of `k`, on that fold's
+    /// trials of `data`.
+    fn score(
+        &mut self,
+        model: &PwaModel,
+        data: &Dataset,
+        k: usize,
+        fold: usize,
+        var: &[f64],
+        switches: SwitchIntervals,
+    ) -> Result<(), IdentError> {
+        let trials = data.trials();
+        let q = var.len().max(1) as f64;
+        for i in (0..trials.len()).filter(|i| i % k == fold) {
+            let one = Dataset::new(vec![trials[i].clone()])?;
+            let Some(rows) = interval_errors(model, &one, var, switches) else {
+                self.failures
+                    .push(format!("fold {fold}: no finite prediction of trial {i}"));
+                continue;
+            };
+            let total: f64 = rows.iter().map(|r| r.0).sum();
+            self.all_intervals[i] = Some(total / (rows.len() as f64 * q));
+            let kept: Vec<f64> = rows.iter().filter(|r| !r.1).map(|r| r.0).collect();
+            self.switch_intervals += rows.len() - kept.len();
+            if kept.is_empty() {
+                self.failures.push(format!(
+                    "fold {fold}: every interval of trial {i} holds a switch"
+                ));
+            } else {
+                self.errors[i] = Some(kept.iter().sum::<f64>() / (kept.len() as f64 * q));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What the PWARX pipeline computes on one fold's training trials before the selection, once
+/// for every `s`: the regressors, the candidates and their dense loss matrix (the selection
+/// path of the fold runs on it, [`PathSolver`]).
+pub(crate) struct ArxFold {
+    /// The training trials (the other folds').
+    pub train: Dataset,
+    /// Their regressors.
+    pub reg: pwa_core::Regressors,
+    /// The candidates fitted on them.
+    pub cands: crate::candidates::Candidates,
+    /// The candidates' losses on the training regressors, `N x T_train`.
+    pub loss: Array2<f64>,
+}
+
+impl ArxFold {
+    /// The shared stages on the trials outside fold `fold` of `k`: only those trials enter.
+    pub(crate) fn new(
+        data: &Dataset,
+        k: usize,
+        fold: usize,
+        c: &ArxConfig,
+    ) -> Result<ArxFold, IdentError> {
+        c.validate()?;
+        let train = training_trials(data, k, fold)?;
+        let reg = train.regressors(&c.regressor)?;
+        let (t, m) = reg.matrix.dim();
+        c.candidates.validate(t, m)?;
+        let cands = fit_candidates(reg.matrix.view(), reg.targets.view(), &c.candidates)?;
+        check_dense(cands.len(), t, c.dense_loss_limit)?;
+        let loss = loss_matrix(&cands, reg.matrix.view(), reg.targets.view(), c.loss)?;
+        Ok(ArxFold {
+            train,
+            reg,
+            cands,
+            loss,
+        })
+    }
+
+    /// The model at the fold path's selection `selection` (at `s` modes): the stages of
+    /// [`crate::arx::identify`] after the selection, with `c`'s settings at `s`.
+    pub(crate) fn finish(
+        &self,
+        c: &ArxConfig,
+        s: usize,
+        selection: Selection,
+    ) -> Result<PwaModel, IdentError> {
+        let mut cs = c.clone();
+        cs.select.modes = s;
+        let n = self.cands.len();
+        crate::arx::identify_selected(
+            &self.train,
+            &cs,
+            self.reg.clone(),
+            self.cands.clone(),
+            selection,
+            (n, 0),
+            StageTimings::default(),
+            Instant::now(),
+        )
+        .map(|(m, _)| m)
+    }
+}
+
+/// The least ratio `C(s) / C(s - 1)` of the certified costs at which the cost path counts as
+/// levelled off for the early stop (a fall of at most a half).
+pub const LEVELLED_COST_RATIO: f64 = 0.5;
+
+/// Whether the certified cost on all the data fell by at most a half
+/// ([`LEVELLED_COST_RATIO`]) at each of the last `patience` values of `s` up to `s`: below the
+/// true number of modes the cost falls by far more, and there a held-out error that rises
+/// (an under-fitted model predicting worse than one mode) must not stop the validation.
+fn levelled(path: &SelectionPath, s: usize, patience: usize) -> bool {
+    let c = |s: usize| path.points[s - 1].selection.integer_cost;
+    s > patience && (s + 1 - patience..=s).all(|t| c(t) >= LEVELLED_COST_RATIO * c(t - 1))
+}
+
+/// Whether the last `patience` values of `s` of `points` (`(error, se)` per `s` validated)
+/// neither changed the one-standard-error choice nor lowered the least error by more than
+/// `se_factor` of its standard error ([`EarlyStop::Settled`]).
+pub(crate) fn settled(
+    points: &[(Option<f64>, Option<f64>)],
+    se_factor: f64,
+    patience: usize,
+) -> bool {
+    if patience == 0 || points.len() <= patience {
+        return false;
+    }
+    let scores = |p: &[(Option<f64>, Option<f64>)]| -> Vec<Score> {
+        p.iter()
+            .map(|&(error, se)| Score {
+                error,
+                se,
+                fitted: true,
+                criterion: None,
+            })
+            .collect()
+    };
+    let best = |p: &[(Option<f64>, Option<f64>)]| {
+        p.iter()
+            .filter_map(|q| Some((q.0?, q.1?)))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+    };
+    let before = &points[..points.len() - patience];
+    let choice = |p| one_standard_error(&scores(p), se_factor).map(|c| c.0);
+    match (choice(before), best(before), best(points)) {
+        (Some(c0), Some(b0), Some(b1)) => {
+            choice(points) == Some(c0) && b1.0 >= b0.0 - se_factor * b0.1
+        }
+        _ => false,
+    }
+}
+
+/// Whether the validation can stop after the last `s` of `points` (`(error, se)` per `s`
+/// validated, in increasing `s`; see [`StructureConfig::patience`]): the last `patience`
+/// values of `s` are past the least error and each above the rule's limit (a missing error
+/// counts as above).
+pub(crate) fn turned_up(
+    points: &[(Option<f64>, Option<f64>)],
+    se_factor: f64,
+    patience: usize,
+) -> bool {
+    if patience == 0 || points.len() <= patience {
+        return false;
+    }
+    let Some((i_best, limit)) = points
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| Some((i, p.0?, p.1?)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(i, e, se)| (i, e + se_factor * se))
+    else {
+        return false;
+    };
+    let tail = &points[points.len() - patience..];
+    i_best < points.len() - patience && tail.iter().all(|p| p.0.is_none_or(|e| e > limit))
 }
 
 /// Mean of per-trial errors and its standard error `sd / sqrt(n)`; `None` when an error is
@@ -525,16 +763,27 @@ pub fn modes_path(
     config.validate()?;
     let var = output_variances(data);
     let max = config.max_modes;
+    let trials = data.trials();
+    let every = config.fit_every_s || trials.len() < 2;
     // Fits on all the data (the criterion, and the model returned). The first checks the
     // settings and the data (its errors are the caller's) and gives the state-space window.
-    let mut full: Vec<Option<(PwaModel, PipelineReport)>> = Vec::with_capacity(max);
-    let mut failures: Vec<Vec<String>> = vec![Vec::new(); max];
+    let mut fits = FullFits {
+        data,
+        pipeline,
+        full: (0..max).map(|_| None).collect(),
+        tried: vec![false; max],
+        failures: vec![Vec::new(); max],
+        seconds: 0.0,
+    };
+    let t0 = Instant::now();
     let first = pipeline.with_modes(1).identify(data)?;
+    fits.seconds += t0.elapsed().as_secs_f64();
     let window = match &first.1 {
         PipelineReport::Ss(r) => r.window,
         PipelineReport::Arx(_) => 0,
     };
-    full.push(Some(first));
+    fits.full[0] = Some(first);
+    fits.tried[0] = true;
     let loss = pipeline.loss_matrix(data, window)?;
     let n_candidates = loss.nrows();
     if max > n_candidates {
@@ -543,25 +792,28 @@ pub fn modes_path(
             reason: format!("{max} modes asked for, but there are only {n_candidates} candidates"),
         });
     }
-    for s in 2..=max {
-        match pipeline.with_modes(s).identify(data) {
-            Ok(fit) => full.push(Some(fit)),
-            Err(e) => {
-                failures[s - 1].push(format!("all data: {e}"));
-                full.push(None);
-            }
+    if every {
+        for s in 2..=max {
+            fits.fit(s);
         }
     }
+    // The cost path: certified at every s, its branch-and-bound capped as the validation's
+    // (the bound stays proved; the fit at the chosen s below has the user's settings).
     let t0 = Instant::now();
-    let sel_path: SelectionPath = selection_path(loss.view(), &pipeline.select_config(), max)?;
+    let path_config = pipeline
+        .clone()
+        .capped(config.validation_integer_time)
+        .select_config();
+    let sel_path: SelectionPath = selection_path(loss.view(), &path_config, max)?;
     let selection_seconds = t0.elapsed().as_secs_f64();
     drop(loss);
 
-    // Held-out validation, trial-wise.
-    let trials = data.trials();
+    // Held-out validation, trial-wise, s = 1, 2, ... until the error has turned up.
     let k = config.folds.min(trials.len());
     let mut warnings = Vec::new();
     let mut held: Vec<Option<HeldOut>> = (0..max).map(|_| None).collect();
+    let mut validated = 0;
+    let t0 = Instant::now();
     if trials.len() < 2 {
         warnings.push(
             "one trial: no trial-wise validation is possible (trials are never split); s is \
@@ -569,32 +821,72 @@ pub fn modes_path(
                 .to_string(),
         );
     } else {
+        let folds = Folds::new(
+            data,
+            k,
+            pipeline,
+            config.validation_integer_time,
+            config.fold_refinement,
+        );
+        let mut solvers = folds.solvers();
+        let mut scores = Vec::with_capacity(max);
         for s in 1..=max {
-            let mut h = held_out_errors(
+            let mut h = folds.held_out(
+                &mut solvers,
+                s,
                 data,
-                k,
-                &pipeline.with_modes(s).for_validation(),
+                pipeline,
                 &var,
                 config.switch_intervals,
             )?;
-            failures[s - 1].append(&mut h.failures);
+            fits.failures[s - 1].append(&mut h.failures);
+            scores.push(mean_se(&h.errors));
             held[s - 1] = Some(h);
+            validated = s;
+            let stop = match config.early_stop {
+                EarlyStop::TurnedUp => turned_up(&scores, config.se_factor, config.patience),
+                EarlyStop::Settled => settled(&scores, config.se_factor, config.patience),
+            };
+            if stop && levelled(&sel_path, s, config.patience) {
+                break;
+            }
         }
     }
+    let validation_seconds = t0.elapsed().as_secs_f64();
+
+    // The choice, then the fit on all the data at it (at the next s of the rule if it fails).
+    let chosen = loop {
+        let scores: Vec<Score> = (0..max)
+            .map(|i| {
+                let (error, se) = held[i]
+                    .as_ref()
+                    .map_or((None, None), |h| mean_se(&h.errors));
+                Score {
+                    error,
+                    se,
+                    fitted: !fits.tried[i] || fits.full[i].is_some(),
+                    criterion: fits.full[i]
+                        .as_ref()
+                        .and_then(|(m, _)| fit_summary(m, data, &var).2),
+                }
+            })
+            .collect();
+        let (i, rule) = one_standard_error(&scores, config.se_factor).ok_or_else(|| {
+            IdentError::Unidentifiable {
+                reason: "no s of the path gave a model with finite one-step predictions".into(),
+            }
+        })?;
+        fits.fit(i + 1);
+        if fits.full[i].is_some() {
+            break (i + 1, rule);
+        }
+    };
 
     let mut points = Vec::with_capacity(max);
     for s in 1..=max {
         let p = &sel_path.points[s - 1];
-        let (fitted_modes, training_error, criterion) = match &full[s - 1] {
-            Some((model, _)) => match one_step_sse(model, data, &var) {
-                Some((rss, n)) => {
-                    let nf = n as f64;
-                    let bic = nf * (rss / nf).max(f64::MIN_POSITIVE).ln()
-                        + parameters(model) as f64 * nf.ln();
-                    (Some(model.n_modes()), Some(rss / nf), Some(bic))
-                }
-                None => (Some(model.n_modes()), None, None),
-            },
+        let (fitted_modes, training_error, criterion) = match &fits.full[s - 1] {
+            Some((model, _)) => fit_summary(model, data, &var),
             None => (None, None, None),
         };
         let h = held[s - 1].take();
@@ -604,6 +896,7 @@ pub fn modes_path(
             .as_ref()
             .map_or((None, None), |h| mean_se(&h.all_intervals));
         let switch_intervals = h.as_ref().map_or(0, |h| h.switch_intervals);
+        let validation_seconds = h.as_ref().map_or((0.0, 0.0), |h| h.seconds);
         let trial_errors = h.map_or_else(Vec::new, |h| h.errors);
         points.push(ModesPoint {
             modes: s,
@@ -619,15 +912,20 @@ pub fn modes_path(
             all_intervals_error,
             all_intervals_se,
             switch_intervals,
-            failures: std::mem::take(&mut failures[s - 1]),
+            failures: std::mem::take(&mut fits.failures[s - 1]),
+            validation_seconds,
         });
     }
-    let (chosen, rule) = choose(&points, config.se_factor)?;
-    let (model, report) = full[chosen - 1]
-        .take()
-        .ok_or_else(|| IdentError::Unidentifiable {
-            reason: format!("the identification on all the data failed at the chosen s = {chosen}"),
-        })?;
+    let (chosen, rule) = chosen;
+    let fit_seconds = fits.seconds;
+    let (model, report) =
+        fits.full[chosen - 1]
+            .take()
+            .ok_or_else(|| IdentError::Unidentifiable {
+                reason: format!(
+                    "the identification on all the data failed at the chosen s = {chosen}"
+                ),
+            })?;
     let path = ModesPath {
         points,
         chosen,
@@ -636,7 +934,10 @@ pub fn modes_path(
         n_candidates,
         config: config.clone(),
         warnings,
+        validated,
         selection_seconds,
+        validation_seconds,
+        fit_seconds,
         seconds: start.elapsed().as_secs_f64(),
     };
     Ok(ModesChoice {
@@ -646,23 +947,151 @@ pub fn modes_path(
     })
 }
 
-/// The suggested `s`: the one-standard-error rule on the validation errors, or (none
-/// available) the least criterion.
-fn choose(points: &[ModesPoint], se_factor: f64) -> Result<(usize, ChoiceRule), IdentError> {
-    let scores: Vec<Score> = points
-        .iter()
-        .map(|p| Score {
-            error: p.validation_error,
-            se: p.validation_se,
-            fitted: p.fitted_modes.is_some(),
-            criterion: p.criterion,
-        })
-        .collect();
-    one_standard_error(&scores, se_factor)
-        .map(|(i, rule)| (points[i].modes, rule))
-        .ok_or_else(|| IdentError::Unidentifiable {
-            reason: "no s of the path gave a model with finite one-step predictions".into(),
-        })
+/// The identifications on all the data of the modes path, each `s` tried at most once.
+struct FullFits<'a> {
+    data: &'a Dataset,
+    pipeline: &'a Pipeline,
+    full: Vec<Option<(PwaModel, PipelineReport)>>,
+    tried: Vec<bool>,
+    failures: Vec<Vec<String>>,
+    seconds: f64,
+}
+
+impl FullFits<'_> {
+    /// Identifies on all the data at `s` (the user's settings), unless tried before.
+    fn fit(&mut self, s: usize) {
+        if self.tried[s - 1] {
+            return;
+        }
+        self.tried[s - 1] = true;
+        let t0 = Instant::now();
+        match self.pipeline.with_modes(s).identify(self.data) {
+            Ok(fit) => self.full[s - 1] = Some(fit),
+            Err(e) => self.failures[s - 1].push(format!("all data: {e}")),
+        }
+        self.seconds += t0.elapsed().as_secs_f64();
+    }
+}
+
+/// Modes, normalized one-step training error and BIC of `model` on `data`.
+fn fit_summary(
+    model: &PwaModel,
+    data: &Dataset,
+    var: &[f64],
+) -> (Option<usize>, Option<f64>, Option<f64>) {
+    match one_step_sse(model, data, var) {
+        Some((rss, n)) => {
+            let nf = n as f64;
+            let bic =
+                nf * (rss / nf).max(f64::MIN_POSITIVE).ln() + parameters(model) as f64 * nf.ln();
+            (Some(model.n_modes()), Some(rss / nf), Some(bic))
+        }
+        None => (Some(model.n_modes()), None, None),
+    }
+}
+
+/// The validation folds of the modes path. PWARX: per fold, the regressors, candidates and loss
+/// matrix of its training trials once ([`ArxFold`]), and one warm-started selection path over
+/// `s` ([`PathSolver`], the branch-and-bound capped at [`VALIDATION_INTEGER_TIME`]); each `s`
+/// finishes the pipeline (partition, refit, refinement) from that path's selection. Only the
+/// fold's training trials enter any of it. State space: the unchanged pipeline per fold and `s`.
+enum Folds {
+    /// PWARX, per fold its shared stages (or why they failed).
+    Arx {
+        k: usize,
+        config: Box<ArxConfig>,
+        folds: Vec<Result<ArxFold, String>>,
+    },
+    /// The pipeline per fold and `s` ([`held_out_errors`]), its branch-and-bound capped at
+    /// `seconds`.
+    PerFit { k: usize, seconds: f64 },
+}
+
+impl Folds {
+    fn new(data: &Dataset, k: usize, pipeline: &Pipeline, seconds: f64, refinement: bool) -> Folds {
+        match pipeline.clone().capped(seconds) {
+            Pipeline::Arx(config) => {
+                let folds = (0..k)
+                    .map(|f| ArxFold::new(data, k, f, &config).map_err(|e| e.to_string()))
+                    .collect();
+                let mut config = Box::new(config);
+                config.partition_refinement &= refinement;
+                Folds::Arx { k, config, folds }
+            }
+            Pipeline::Ss(_) => Folds::PerFit { k, seconds },
+        }
+    }
+
+    /// One selection path per PWARX fold (`None` where its stages failed).
+    fn solvers(&self) -> Vec<Option<PathSolver<'_>>> {
+        match self {
+            Folds::Arx { config, folds, .. } => folds
+                .iter()
+                .map(|f| {
+                    f.as_ref()
+                        .ok()
+                        .map(|f| PathSolver::new(f.loss.view(), &config.select))
+                })
+                .collect(),
+            Folds::PerFit { .. } => Vec::new(),
+        }
+    }
+
+    /// Held-out errors at `s` (the solvers advance to `s`).
+    fn held_out(
+        &self,
+        solvers: &mut [Option<PathSolver<'_>>],
+        s: usize,
+        data: &Dataset,
+        pipeline: &Pipeline,
+        var: &[f64],
+        switches: SwitchIntervals,
+    ) -> Result<HeldOut, IdentError> {
+        match self {
+            Folds::PerFit { k, seconds } => {
+                let t0 = Instant::now();
+                let p = pipeline.with_modes(s).capped(*seconds);
+                let mut h = held_out_errors(data, *k, &p, var, switches)?;
+                h.seconds.0 = t0.elapsed().as_secs_f64();
+                Ok(h)
+            }
+            Folds::Arx { k, config, folds } => {
+                let mut out = HeldOut::new(data.trials().len());
+                for (fold, (f, solver)) in folds.iter().zip(solvers.iter_mut()).enumerate() {
+                    let f = match f {
+                        Ok(f) => f,
+                        Err(e) => {
+                            out.failures.push(format!("fold {fold}: {e}"));
+                            continue;
+                        }
+                    };
+                    let t0 = Instant::now();
+                    let fit = match solver {
+                        Some(sv) if sv.solved() + 1 == s => {
+                            let sel = sv.next_budget().cloned();
+                            out.seconds.1 += t0.elapsed().as_secs_f64();
+                            sel.map_err(IdentError::from)
+                                .and_then(|sel| f.finish(config, s, sel))
+                        }
+                        _ => Err(IdentError::Unidentifiable {
+                            reason: "the fold's selection path failed at a smaller s".into(),
+                        }),
+                    };
+                    out.seconds.0 += t0.elapsed().as_secs_f64();
+                    match fit {
+                        Ok(model) => out.score(&model, data, *k, fold, var, switches)?,
+                        Err(e) => {
+                            if matches!(e, IdentError::Select(_)) {
+                                *solver = None;
+                            }
+                            out.failures.push(format!("fold {fold}: {e}"));
+                        }
+                    }
+                }
+                Ok(out)
+            }
+        }
+    }
 }
 
 /// What the choice of [`one_standard_error`] reads of one candidate (an `s`, or an order).
@@ -846,5 +1275,125 @@ mod tests {
             .map(|r| r.1)
             .collect();
         assert_eq!(ex, [false, true, false]);
+    }
+
+    fn arx_config() -> ArxConfig {
+        ArxConfig::new(pwa_core::RegressorSpec::new(1, 0, 1), 1)
+    }
+
+    /// A fold's shared stages and its selection path see only its training trials: replacing
+    /// the held-out trials' data changes none of the fold's regressors, candidates, losses,
+    /// selections or models, and the loss matrix has exactly the training trials' rows.
+    #[test]
+    fn no_held_out_observation_enters_a_fold() {
+        let data = structure_arx_data(3, 0.2, 0.01, 4, 60, 5).unwrap();
+        let changed: Vec<Trial> = data
+            .trials()
+            .iter()
+            .enumerate()
+            .map(|(i, tr)| {
+                if i % 2 == 0 {
+                    let y = tr.y().mapv(|v| 10.0 * v + 3.0);
+                    Trial::new(tr.u().to_owned(), y, 1.0, None).unwrap()
+                } else {
+                    tr.clone()
+                }
+            })
+            .collect();
+        let changed = Dataset::new(changed).unwrap();
+        let c = arx_config();
+        let a = ArxFold::new(&data, 2, 0, &c).unwrap();
+        let b = ArxFold::new(&changed, 2, 0, &c).unwrap();
+        // Trials 1 and 3 (59 regressor rows each: na = 1, nk = 1) are the training trials.
+        assert_eq!(a.loss.ncols(), 2 * 59);
+        assert_eq!(a.train.trials().len(), 2);
+        assert_eq!(a.train.trials()[0].y(), data.trials()[1].y());
+        assert_eq!(a.reg.matrix, b.reg.matrix);
+        assert_eq!(a.cands, b.cands);
+        assert_eq!(a.loss, b.loss);
+        let (mut pa, mut pb) = (
+            PathSolver::new(a.loss.view(), &c.select),
+            PathSolver::new(b.loss.view(), &c.select),
+        );
+        for s in 1..=3 {
+            let (sa, sb) = (
+                pa.next_budget().unwrap().clone(),
+                pb.next_budget().unwrap().clone(),
+            );
+            assert_eq!(sa.selected, sb.selected);
+            let (ma, mb) = (a.finish(&c, s, sa).unwrap(), b.finish(&c, s, sb).unwrap());
+            assert_eq!(ma, mb, "s = {s}");
+        }
+    }
+
+    /// The shared fold fit is the unchanged pipeline on the training trials: the fold path's
+    /// selection has the certified cost of `arx::identify`'s own selection at every `s`, and
+    /// where both select the same candidates the models are the same.
+    #[test]
+    fn a_shared_fold_fit_is_the_pipeline_on_the_training_trials() {
+        let data = structure_arx_data(3, 0.2, 0.01, 4, 60, 5).unwrap();
+        let c = arx_config();
+        let f = ArxFold::new(&data, 4, 1, &c).unwrap();
+        let mut path = PathSolver::new(f.loss.view(), &c.select);
+        let mut same = 0;
+        for s in 1..=4 {
+            let sel = path.next_budget().unwrap().clone();
+            let mut cs = c.clone();
+            cs.select.modes = s;
+            let (direct, report) = identify(&f.train, &cs).unwrap();
+            let (x, y) = (sel.integer_cost, report.selection.integer_cost);
+            assert!(
+                (x - y).abs() <= 2.0 * c.select.gap_tolerance * x.abs().max(y.abs()).max(1e-12),
+                "s = {s}: path cost {x}, pipeline cost {y}"
+            );
+            let mut a = sel.selected.clone();
+            let mut b = report.selection.selected.clone();
+            a.sort_unstable();
+            b.sort_unstable();
+            if a == b {
+                same += 1;
+                assert_eq!(f.finish(&c, s, sel).unwrap(), direct, "s = {s}");
+            }
+        }
+        assert!(
+            same >= 2,
+            "the selections differed at {} of 4 budgets",
+            4 - same
+        );
+    }
+
+    #[test]
+    fn the_validation_stops_when_the_error_has_turned_up() {
+        let p = |e: f64| (Some(e), Some(0.1 * e));
+        // Least at s = 2 (limit 0.55); s = 3 and 4 above it.
+        let pts = [p(1.0), p(0.5), p(0.8), p(0.9)];
+        assert!(turned_up(&pts, 1.0, 2));
+        assert!(!turned_up(&pts, 1.0, 3));
+        assert!(!turned_up(&pts, 1.0, 0));
+        assert!(!turned_up(&pts[..3], 1.0, 2));
+        // s = 3 within one standard error of the best: not yet.
+        assert!(!turned_up(&[p(1.0), p(0.5), p(0.54), p(0.9)], 1.0, 2));
+        // A wider tolerance keeps going.
+        assert!(!turned_up(&pts, 10.0, 2));
+        // A failed s counts as above; no error at all never stops.
+        assert!(turned_up(&[p(1.0), p(0.5), (None, None), p(0.9)], 1.0, 2));
+        assert!(!turned_up(&[(None, None); 4], 1.0, 2));
+    }
+
+    #[test]
+    fn the_validation_stops_when_the_choice_has_settled() {
+        let p = |e: f64| (Some(e), Some(0.1 * e));
+        // Levelled off after s = 2: s = 3, 4 within a standard error of it, choice 2 throughout.
+        let flat = [p(1.0), p(0.5), p(0.49), p(0.48)];
+        assert!(settled(&flat, 1.0, 2));
+        assert!(!turned_up(&flat, 1.0, 2));
+        // s = 4 lowers the least error by more than its standard error: not settled.
+        assert!(!settled(&[p(1.0), p(0.5), p(0.49), p(0.3)], 1.0, 2));
+        // Still falling.
+        assert!(!settled(&[p(1.0), p(0.7), p(0.5), p(0.3)], 1.0, 2));
+        assert!(!settled(&flat, 1.0, 0));
+        assert!(!settled(&flat[..2], 1.0, 2));
+        // Turned up is settled too.
+        assert!(settled(&[p(1.0), p(0.5), p(0.8), p(0.9)], 1.0, 2));
     }
 }

@@ -55,9 +55,10 @@ fn check_path(path: &ModesPath, trials: usize) {
                 p.modes
             );
         }
+        // Validated up to the early stop, not beyond.
         assert_eq!(
             p.validation_error.is_some(),
-            trials > 1 && p.failures.is_empty()
+            trials > 1 && p.failures.is_empty() && p.modes <= path.validated
         );
         // The validation error is the mean of the per-trial errors; the error over every
         // interval (switches included) is reported beside it.
