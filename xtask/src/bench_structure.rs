@@ -31,9 +31,14 @@ pub struct Args {
     /// Noise levels (standard deviation as a fraction of the noise-free output's).
     #[arg(long, value_delimiter = ',', default_value = "0.01,0.05")]
     noise: Vec<f64>,
-    /// Seeds per (s, noise): 0..SEEDS.
+    /// Seeds per (s, noise): FIRST..FIRST+SEEDS (`--first-seed`); the set seed is
+    /// `1000 s + 100 noise_index + seed`.
     #[arg(long, default_value_t = 2)]
     seeds: u64,
+    /// First seed per (s, noise): the seeds run are FIRST..FIRST+SEEDS (default 0), so
+    /// `--first-seed 7 --seeds 2` runs seeds 7 and 8, sets the development runs never saw.
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
     /// Share of the smallest mode.
     #[arg(long, default_value_t = 0.05)]
     smallest: f64,
@@ -123,7 +128,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .collect();
     for &s_true in &args.modes {
         for (ni, &noise) in args.noise.iter().enumerate() {
-            for seed in 0..args.seeds {
+            for seed in args.first_seed..args.first_seed + args.seeds {
                 let set_seed = 1000 * s_true as u64 + 100 * ni as u64 + seed;
                 let data = structure_arx_data(
                     s_true,
@@ -250,7 +255,7 @@ fn run_ss(args: &Args) -> anyhow::Result<()> {
         .collect();
     for s_true in [2usize, 3] {
         for (ni, &noise) in args.noise.iter().enumerate() {
-            for seed in 0..args.seeds {
+            for seed in args.first_seed..args.first_seed + args.seeds {
                 let set_seed = 1000 * s_true as u64 + 100 * ni as u64 + seed;
                 let spec = SsSpec {
                     modes: s_true,
