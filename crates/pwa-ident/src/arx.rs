@@ -27,7 +27,9 @@ use pwa_select::{SelectConfig, Selection, select, select_matrix_free};
 use serde::{Deserialize, Serialize};
 
 use crate::IdentError;
-use crate::candidates::{CandidateConfig, Sampling, fit_candidates, truncated_lstsq};
+use crate::candidates::{
+    CandidateConfig, Sampling, WorstServed, WorstServedConfig, fit_candidates, truncated_lstsq,
+};
 use crate::loss::{CandidateLosses, LossKind, loss_matrix, observation_loss};
 
 /// Settings of [`identify`]; validated once before any work.
@@ -92,6 +94,14 @@ pub struct ArxConfig {
     /// 200 MB); above it the selection runs matrix-free through
     /// [`crate::loss::CandidateLosses`] (rows recomputed on demand, same values).
     pub dense_loss_limit: usize,
+    /// Candidates fitted on the observations the selection serves worst, added by column
+    /// generation ([`crate::candidates::WorstServed`] through
+    /// [`pwa_select::select_with_generator`]) when the loss matrix is dense and every loss row
+    /// is computed (not with [`Sampling::Priced`] above its threshold, nor matrix-free).
+    /// Default on (5 rounds): a region too thin for any neighbourhood of
+    /// [`CandidateConfig`] to lie inside it gets candidates from its own observations. See
+    /// `docs/pwarx.md`.
+    pub worst_served: WorstServedConfig,
 }
 
 impl Default for ArxConfig {
@@ -112,6 +122,7 @@ impl Default for ArxConfig {
             refinement_gamma: 10.0,
             max_region_splits: 0,
             dense_loss_limit: 25_000_000,
+            worst_served: WorstServedConfig::default(),
         }
     }
 }
@@ -131,6 +142,7 @@ impl ArxConfig {
         self.select.validate()?;
         self.loss.validate()?;
         self.svm.validate()?;
+        self.worst_served.validate()?;
         if self.refinement_iterations == 0 {
             return Err(IdentError::InvalidSetting {
                 name: "refinement_iterations",
@@ -259,7 +271,7 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
     config.validate_for(t, m)?;
 
     let t0 = Instant::now();
-    let cands = fit_candidates(reg.matrix.view(), reg.targets.view(), &config.candidates)?;
+    let mut cands = fit_candidates(reg.matrix.view(), reg.targets.view(), &config.candidates)?;
     timings.candidates = t0.elapsed().as_secs_f64();
 
     let t0 = Instant::now();
@@ -300,7 +312,26 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
         let loss = loss_matrix(&cands, reg.matrix.view(), reg.targets.view(), config.loss)?;
         timings.loss = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
-        let sel = select(loss.view(), &config.select)?;
+        let sel = if config.worst_served.rounds > 0 {
+            let mut gen_ = WorstServed::new(
+                reg.matrix.view(),
+                reg.targets.view(),
+                &config.candidates,
+                &config.worst_served,
+                config.loss,
+            )?;
+            let g = pwa_select::select_with_generator(
+                loss.view(),
+                &mut gen_,
+                &config.select,
+                config.worst_served.per_round,
+                config.worst_served.rounds,
+            )?;
+            append_generated(&mut cands, gen_);
+            g.selection
+        } else {
+            select(loss.view(), &config.select)?
+        };
         timings.selection = t1.elapsed().as_secs_f64();
         sel
     } else {
@@ -580,6 +611,30 @@ pub fn identify(data: &Dataset, config: &ArxConfig) -> Result<(PwaModel, ArxRepo
         warnings,
     };
     Ok((PwaModel::Arx(model), report))
+}
+
+/// Appends the candidates a [`WorstServed`] generator returned to `cands` (indices `N..`, in
+/// the order returned, as [`pwa_select::select_with_generator`] numbers them).
+fn append_generated(cands: &mut crate::candidates::Candidates, generated: WorstServed<'_>) {
+    if generated.thetas.is_empty() {
+        return;
+    }
+    let (n, m1, q) = cands.thetas.dim();
+    let g = generated.thetas.len();
+    let mut thetas = ndarray::Array3::zeros((n + g, m1, q));
+    for ((k, i, j), v) in cands.thetas.indexed_iter() {
+        thetas[[k, i, j]] = *v;
+    }
+    for (k, th) in generated.thetas.iter().enumerate() {
+        for i in 0..m1 {
+            for j in 0..q {
+                thetas[[n + k, i, j]] = th[i * q + j];
+            }
+        }
+    }
+    cands.thetas = thetas;
+    cands.centres.extend(generated.centres);
+    cands.ranks.extend(generated.ranks);
 }
 
 /// Least squares `theta` (`(m + 1) x q`, affine last) of `y = theta^T [r; 1]` on the rows

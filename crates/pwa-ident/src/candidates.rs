@@ -560,3 +560,222 @@ pub(crate) fn truncated_lstsq(
     }
     (a, rank)
 }
+
+/// Settings of the candidates fitted on the observations the selection serves worst
+/// ([`WorstServed`], used by [`crate::arx::identify`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorstServedConfig {
+    /// Rounds of generation (default 5; 0 turns it off): each round, under the current
+    /// selection, local fits on the nearest neighbours among the badly served observations.
+    pub rounds: usize,
+    /// An observation is badly served when its loss under the current selection exceeds
+    /// `factor` times the median loss (default 20: for Gaussian residuals of the selected
+    /// submodels about a 3.0-sigma residual, so about 0.3 % of the well-served observations).
+    pub factor: f64,
+    /// Most candidates entering per round (default 50; >= 1).
+    pub per_round: usize,
+}
+
+impl Default for WorstServedConfig {
+    fn default() -> Self {
+        Self {
+            rounds: 5,
+            factor: 20.0,
+            per_round: 50,
+        }
+    }
+}
+
+impl WorstServedConfig {
+    /// Checks the settings.
+    pub fn validate(&self) -> Result<(), IdentError> {
+        if !(self.factor.is_finite() && self.factor >= 1.0) {
+            return Err(IdentError::InvalidSetting {
+                name: "worst_served.factor",
+                reason: format!("must be finite and >= 1, got {}", self.factor),
+            });
+        }
+        if self.per_round == 0 {
+            return Err(IdentError::InvalidSetting {
+                name: "worst_served.per_round",
+                reason: "must be at least 1".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A [`pwa_select::CandidateGenerator`] of local fits among the observations the current
+/// selection serves worst.
+///
+/// A region too thin for the `c` nearest neighbours of any of its regressors (in the whole
+/// regressor space) to lie inside it gets no candidate from [`fit_candidates`]: every
+/// neighbourhood straddles its boundary. Its observations are then badly served by every
+/// selection. Asked under the current selection, this generator takes the observations whose
+/// loss exceeds [`WorstServedConfig::factor`] times the median loss, and around each of them
+/// fits the `c + 1` nearest regressors *among those observations* (the same standardization,
+/// neighbour search and rank-revealing local fit as [`fit_candidates`]); the fits whose gain
+/// under the LP's duals exceeds the entering threshold are returned (largest gain first), each
+/// neighbourhood at most once. It makes no promise about the candidates it did not return
+/// ([`pwa_select::CandidateGenerator::omitted_gain_bound`] is `None`): the certificate of the
+/// selection covers the candidates present (those of [`fit_candidates`] and the generated).
+pub struct WorstServed<'a> {
+    regressors: ArrayView2<'a, f64>,
+    targets: ArrayView2<'a, f64>,
+    kind: crate::loss::LossKind,
+    z: Vec<f64>,
+    scale: Vec<f64>,
+    neighbours: usize,
+    tol: f64,
+    factor: f64,
+    seen: std::collections::HashSet<Vec<usize>>,
+    /// The generated candidates' parameters, row-major `(m + 1) x q` each, in the order
+    /// returned.
+    pub thetas: Vec<Vec<f64>>,
+    /// The centre (observation index) of each generated candidate.
+    pub centres: Vec<usize>,
+    /// The numerical rank of each generated candidate's fit.
+    pub ranks: Vec<usize>,
+}
+
+impl<'a> WorstServed<'a> {
+    /// A generator on `regressors` (`T x m`) and `targets` (`T x q`) with the neighbour count
+    /// and rank tolerance of `config`, and the loss `kind` of the selection. Errors as
+    /// [`fit_candidates`] (the data and the candidate settings are checked).
+    pub fn new(
+        regressors: ArrayView2<'a, f64>,
+        targets: ArrayView2<'a, f64>,
+        config: &CandidateConfig,
+        worst: &WorstServedConfig,
+        kind: crate::loss::LossKind,
+    ) -> Result<Self, IdentError> {
+        let (t, m) = regressors.dim();
+        if targets.nrows() != t {
+            return Err(IdentError::Shape {
+                what: "targets",
+                reason: format!("{} rows, the regressors have {t}", targets.nrows()),
+            });
+        }
+        check_finite("regressors", regressors)?;
+        check_finite("targets", targets)?;
+        config.validate(t, m)?;
+        worst.validate()?;
+        Ok(Self {
+            regressors,
+            targets,
+            kind,
+            z: standardize(regressors),
+            scale: column_scales(regressors),
+            neighbours: config.neighbours_for(m),
+            tol: config.rank_tolerance,
+            factor: worst.factor,
+            seen: std::collections::HashSet::new(),
+            thetas: Vec::new(),
+            centres: Vec::new(),
+            ranks: Vec::new(),
+        })
+    }
+
+    /// The observations served worst: loss above `factor` times the median (and above a
+    /// rounding floor).
+    fn badly_served(&self, served: &[f64]) -> Vec<usize> {
+        let mut sorted: Vec<f64> = served.iter().copied().filter(|v| v.is_finite()).collect();
+        if sorted.is_empty() {
+            return Vec::new();
+        }
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        let top = sorted[sorted.len() - 1];
+        let cut = (self.factor * median)
+            .max(1e-12 * top)
+            .max(f64::MIN_POSITIVE);
+        (0..served.len())
+            .filter(|&i| served[i].is_nan() || served[i] > cut)
+            .collect()
+    }
+
+    /// Loss row of `theta` (row-major `(m + 1) x q`) over every observation.
+    fn loss_row(&self, theta: &[f64]) -> Vec<f64> {
+        let (m, q) = (self.regressors.ncols(), self.targets.ncols());
+        let th = ArrayView2::from_shape((m + 1, q), theta).expect("theta of (m + 1) x q");
+        (0..self.regressors.nrows())
+            .map(|i| {
+                crate::loss::observation_loss(
+                    th,
+                    self.regressors.row(i),
+                    self.targets.row(i),
+                    self.kind,
+                )
+            })
+            .collect()
+    }
+}
+
+impl pwa_select::CandidateGenerator for WorstServed<'_> {
+    fn generate(
+        &mut self,
+        request: &pwa_select::GenerationRequest<'_>,
+        out: &mut Vec<f64>,
+    ) -> usize {
+        let m = self.regressors.ncols();
+        let bad = self.badly_served(request.served_cost);
+        let k = self.neighbours + 1;
+        if bad.len() < k || request.max_new == 0 {
+            return 0;
+        }
+        let zb: Vec<f64> = bad
+            .iter()
+            .flat_map(|&i| self.z[i * m..(i + 1) * m].iter().copied())
+            .collect();
+        let local: Vec<usize> = (0..bad.len()).collect();
+        let hoods: Vec<Vec<usize>> = neighbourhoods(&zb, m, &local, k)
+            .into_iter()
+            .map(|h| h.into_iter().map(|j| bad[j]).collect())
+            .collect();
+        // (gain, centre, theta, rank, loss row, key) of each new neighbourhood that would enter.
+        type Found = (f64, usize, Vec<f64>, usize, Vec<f64>, Vec<usize>);
+        let mut keys = std::collections::HashSet::new();
+        let fresh: Vec<(usize, Vec<usize>, Vec<usize>)> = hoods
+            .into_iter()
+            .enumerate()
+            .filter_map(|(c, hood)| {
+                let mut key = hood.clone();
+                key.sort_unstable();
+                (!self.seen.contains(&key) && keys.insert(key.clone()))
+                    .then_some((bad[c], hood, key))
+            })
+            .collect();
+        let this = &*self;
+        let mut found: Vec<Found> = fresh
+            .into_par_iter()
+            .filter_map(|(centre, hood, key)| {
+                let (theta, rank) =
+                    local_fit(this.regressors, this.targets, &this.scale, &hood, this.tol);
+                let row = this.loss_row(&theta);
+                let gain: f64 = row
+                    .iter()
+                    .zip(request.duals)
+                    .map(|(l, v)| (v - l).max(0.0))
+                    .sum();
+                (gain.is_finite() && gain > request.threshold * (1.0 + 1e-9) + 1e-300)
+                    .then_some((gain, centre, theta, rank, row, key))
+            })
+            .collect();
+        found.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        found.truncate(request.max_new);
+        let n = found.len();
+        for (_, centre, theta, rank, row, key) in found {
+            out.extend_from_slice(&row);
+            self.thetas.push(theta);
+            self.centres.push(centre);
+            self.ranks.push(rank);
+            self.seen.insert(key);
+        }
+        n
+    }
+
+    fn omitted_gain_bound(&mut self, _duals: &[f64]) -> Option<f64> {
+        None
+    }
+}
