@@ -79,7 +79,10 @@ fn a_thin_region_gets_its_submodel_from_the_worst_served_observations() {
                 .fold(0.0, f64::max)
         })
         .fold(f64::INFINITY, f64::min);
-    assert!(nearest > 0.3, "a regular candidate within {nearest} of the slab's submodel");
+    assert!(
+        nearest > 0.3,
+        "a regular candidate within {nearest} of the slab's submodel"
+    );
 
     let off = ArxConfig {
         worst_served: WorstServedConfig {
@@ -116,7 +119,10 @@ fn a_thin_region_gets_its_submodel_from_the_worst_served_observations() {
     let mode = report.assignment[slab[0]];
     assert!(slab.iter().all(|&i| report.assignment[i] == mode));
     let served: f64 = slab.iter().map(|&i| report.assignment_loss[i]).sum();
-    assert!(served <= 2.0 * sse0 + 1e-12, "slab served at {served}, truth {sse0}");
+    assert!(
+        served <= 2.0 * sse0 + 1e-12,
+        "slab served at {served}, truth {sse0}"
+    );
 }
 
 #[test]
