@@ -70,6 +70,10 @@ pub struct Args {
     /// PWARX family: `CandidateConfig::neighbours` of every fit (default: the library's).
     #[arg(long)]
     neighbours: Option<usize>,
+    /// PWARX family: `ArxConfig::worst_served.rounds` of every fit (default: the library's, 0 =
+    /// off): candidates fitted among the observations the selection serves worst.
+    #[arg(long)]
+    worst_served: Option<usize>,
     /// Print every point of each path (s, cost, validation error and its standard error).
     #[arg(long)]
     verbose: bool,
@@ -100,6 +104,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         if let Some(n) = args.neighbours {
             c.candidates.neighbours = Some(n);
+        }
+        if let Some(n) = args.worst_served {
+            c.worst_served.rounds = n;
         }
         c
     };

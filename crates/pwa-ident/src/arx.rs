@@ -98,9 +98,10 @@ pub struct ArxConfig {
     /// generation ([`crate::candidates::WorstServed`] through
     /// [`pwa_select::select_with_generator`]) when the loss matrix is dense and every loss row
     /// is computed (not with [`Sampling::Priced`] above its threshold, nor matrix-free).
-    /// Default on (5 rounds): a region too thin for any neighbourhood of
-    /// [`CandidateConfig`] to lie inside it gets candidates from its own observations. See
-    /// `docs/pwarx.md`.
+    /// With it (e.g. 5 rounds) a region too thin for any neighbourhood of [`CandidateConfig`]
+    /// to lie inside it gets candidates from its own observations. Default off
+    /// ([`WorstServedConfig::rounds`] = 0; measured in `docs/pwarx.md` and
+    /// `docs/structure.md`).
     pub worst_served: WorstServedConfig,
 }
 

@@ -566,8 +566,11 @@ pub(crate) fn truncated_lstsq(
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct WorstServedConfig {
-    /// Rounds of generation (default 5; 0 turns it off): each round, under the current
-    /// selection, local fits on the nearest neighbours among the badly served observations.
+    /// Rounds of generation (default 0 = off; 5 is the measured setting): each round, under the
+    /// current selection, local fits on the nearest neighbours among the badly served
+    /// observations. Off by default: it recovers thin regions at the true `s`, but on the
+    /// structure benchmark the path then chose a too large `s` on more sets than it mended
+    /// (`docs/structure.md`).
     pub rounds: usize,
     /// An observation is badly served when its loss under the current selection exceeds
     /// `factor` times the median loss (default 20: for Gaussian residuals of the selected
@@ -580,7 +583,7 @@ pub struct WorstServedConfig {
 impl Default for WorstServedConfig {
     fn default() -> Self {
         Self {
-            rounds: 5,
+            rounds: 0,
             factor: 20.0,
             per_round: 50,
         }

@@ -1,6 +1,6 @@
 //! Candidates fitted on the observations the selection serves worst
-//! (`pwa_ident::candidates::WorstServed`, on by default in `arx::identify`): a region too thin
-//! for any neighbourhood of the regular candidates to lie inside it.
+//! (`pwa_ident::candidates::WorstServed`, `ArxConfig::worst_served`, off by default): a region
+//! too thin for any neighbourhood of the regular candidates to lie inside it.
 
 use pwa_core::{Dataset, RegressorSpec};
 use pwa_ident::arx::{ArxConfig, identify};
@@ -84,9 +84,11 @@ fn a_thin_region_gets_its_submodel_from_the_worst_served_observations() {
         "a regular candidate within {nearest} of the slab's submodel"
     );
 
-    let off = ArxConfig {
+    let off = ArxConfig::new(spec, 2);
+    assert_eq!(off.worst_served.rounds, 0, "off by default");
+    let on = ArxConfig {
         worst_served: WorstServedConfig {
-            rounds: 0,
+            rounds: 5,
             ..WorstServedConfig::default()
         },
         ..ArxConfig::new(spec, 2)
@@ -99,7 +101,7 @@ fn a_thin_region_gets_its_submodel_from_the_worst_served_observations() {
         plain.selection.integer_cost
     );
 
-    let (_, report) = identify(&data, &ArxConfig::new(spec, 2)).unwrap();
+    let (_, report) = identify(&data, &on).unwrap();
     assert!(report.n_candidates > cands.len());
     let cost = report.selection.integer_cost;
     assert!(
