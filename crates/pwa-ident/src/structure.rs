@@ -674,6 +674,16 @@ fn levelled(path: &SelectionPath, s: usize, patience: usize) -> bool {
     s > patience && (s + 1 - patience..=s).all(|t| c(t) >= LEVELLED_COST_RATIO * c(t - 1))
 }
 
+/// The point of least error among those with an error and a standard error:
+/// `(index, error, se)`.
+fn least_error(points: &[(Option<f64>, Option<f64>)]) -> Option<(usize, f64, f64)> {
+    points
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| Some((i, p.0?, p.1?)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+}
+
 /// Whether the last `patience` values of `s` of `points` (`(error, se)` per `s` validated)
 /// neither changed the one-standard-error choice nor lowered the least error by more than
 /// `se_factor` of its standard error ([`EarlyStop::Settled`]).
@@ -695,11 +705,7 @@ pub(crate) fn settled(
             })
             .collect()
     };
-    let best = |p: &[(Option<f64>, Option<f64>)]| {
-        p.iter()
-            .filter_map(|q| Some((q.0?, q.1?)))
-            .min_by(|a, b| a.0.total_cmp(&b.0))
-    };
+    let best = |p: &[(Option<f64>, Option<f64>)]| least_error(p).map(|(_, e, se)| (e, se));
     let before = &points[..points.len() - patience];
     let choice = |p| one_standard_error(&scores(p), se_factor).map(|c| c.0);
     match (choice(before), best(before), best(points)) {
@@ -722,12 +728,7 @@ pub(crate) fn turned_up(
     if patience == 0 || points.len() <= patience {
         return false;
     }
-    let Some((i_best, limit)) = points
-        .iter()
-        .enumerate()
-        .filter_map(|(i, p)| Some((i, p.0?, p.1?)))
-        .min_by(|a, b| a.1.total_cmp(&b.1))
-        .map(|(i, e, se)| (i, e + se_factor * se))
+    let Some((i_best, limit)) = least_error(points).map(|(i, e, se)| (i, e + se_factor * se))
     else {
         return false;
     };
