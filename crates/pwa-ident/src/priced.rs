@@ -22,6 +22,10 @@ use crate::loss::{LossKind, loss_matrix_into};
 /// Observations per block of the fused gain kernel.
 const BLOCK: usize = 256;
 
+/// Candidates priced together over each block of observations (`gains`): the block's data
+/// (`BLOCK x (m + q)` values) is read from memory once for all of them.
+const TILE: usize = 16;
+
 /// The omitted candidates of a fitted family, priced on demand.
 ///
 /// Pricing is exact where it matters and skipped where a bound settles it: for any two dual
@@ -70,84 +74,92 @@ impl Family<'_> {
         let (m, q) = (self.regressors.ncols(), self.targets.ncols());
         let (cols, ys) = self.columns.split_at(m);
         let (thetas, kind, omitted) = (self.thetas, self.kind, &self.omitted);
-        let g: Vec<f64> = which
-            .par_iter()
-            .map(|&i| {
-                gain(
-                    thetas.index_axis(Axis(0), omitted[i]),
-                    cols,
-                    &ys[..q],
-                    kind,
-                    v,
-                )
-            })
-            .collect();
+        let mut g = vec![0.0; which.len()];
+        which
+            .par_chunks(TILE)
+            .zip(g.par_chunks_mut(TILE))
+            .for_each(|(tile, out)| {
+                let th: Vec<ArrayView2<f64>> = tile
+                    .iter()
+                    .map(|&i| thetas.index_axis(Axis(0), omitted[i]))
+                    .collect();
+                gains(&th, cols, &ys[..q], kind, v, out);
+            });
         for (&i, g) in which.iter().zip(g) {
             self.bounds[i] = g;
         }
     }
 }
 
-/// `sum_t max(0, v_t - L_t)` for one candidate, its losses computed by the arithmetic of
-/// [`crate::loss::observation_loss`] (the same values), observations in blocks.
-fn gain(
-    theta: ArrayView2<f64>,
+/// `sum_t max(0, v_t - L_kt)` for each candidate `k` of `thetas` (into `out`), its losses
+/// computed by the arithmetic of [`crate::loss::observation_loss`] (the same values),
+/// observations in blocks of [`BLOCK`]. The candidates of one call share each block of the data
+/// while it is in cache (read from memory once for all of them, not once per candidate); each
+/// candidate's sums are those of a call with it alone, bit for bit (`docs/pwarx.md`).
+fn gains(
+    thetas: &[ArrayView2<f64>],
     cols: &[Vec<f64>],
     ys: &[Vec<f64>],
     kind: LossKind,
     v: &[f64],
-) -> f64 {
+    out: &mut [f64],
+) {
     let m = cols.len();
     let t = v.len();
     let mut pred = [0.0f64; BLOCK];
     let mut loss = [0.0f64; BLOCK];
-    let mut acc = [0.0f64; 8];
+    let mut accs = vec![[0.0f64; 8]; thetas.len()];
     let mut t0 = 0;
     while t0 < t {
         let len = BLOCK.min(t - t0);
         let (pred, loss) = (&mut pred[..len], &mut loss[..len]);
-        loss.fill(0.0);
-        for (j, y) in ys.iter().enumerate() {
-            pred.fill(theta[[m, j]]);
-            for (i, col) in cols.iter().enumerate() {
-                let c = theta[[i, j]];
-                pred.iter_mut()
-                    .zip(&col[t0..t0 + len])
-                    .for_each(|(p, &r)| *p += c * r);
-            }
-            let y = &y[t0..t0 + len];
-            match kind {
-                LossKind::Squared => {
-                    loss.iter_mut()
+        let vb = &v[t0..t0 + len];
+        for (theta, acc) in thetas.iter().zip(accs.iter_mut()) {
+            loss.fill(0.0);
+            for (j, y) in ys.iter().enumerate() {
+                pred.fill(theta[[m, j]]);
+                for (i, col) in cols.iter().enumerate() {
+                    let c = theta[[i, j]];
+                    pred.iter_mut()
+                        .zip(&col[t0..t0 + len])
+                        .for_each(|(p, &r)| *p += c * r);
+                }
+                let y = &y[t0..t0 + len];
+                match kind {
+                    LossKind::Squared => {
+                        loss.iter_mut()
+                            .zip(y)
+                            .zip(&*pred)
+                            .for_each(|((l, &y), &p)| {
+                                let e = y - p;
+                                *l += e * e;
+                            })
+                    }
+                    _ => loss
+                        .iter_mut()
                         .zip(y)
                         .zip(&*pred)
-                        .for_each(|((l, &y), &p)| {
-                            let e = y - p;
-                            *l += e * e;
-                        })
+                        .for_each(|((l, &y), &p)| *l += kind.of_component(y - p)),
                 }
-                _ => loss
-                    .iter_mut()
-                    .zip(y)
-                    .zip(&*pred)
-                    .for_each(|((l, &y), &p)| *l += kind.of_component(y - p)),
             }
-        }
-        let mut lc = loss.chunks_exact(8);
-        let mut vc = v[t0..t0 + len].chunks_exact(8);
-        for (l8, v8) in (&mut lc).zip(&mut vc) {
-            for i in 0..8 {
-                let d = v8[i] - l8[i];
+            let mut lc = loss.chunks_exact(8);
+            let mut vc = vb.chunks_exact(8);
+            for (l8, v8) in (&mut lc).zip(&mut vc) {
+                for i in 0..8 {
+                    let d = v8[i] - l8[i];
+                    acc[i] += if d > 0.0 { d } else { 0.0 };
+                }
+            }
+            for (i, (l, vt)) in lc.remainder().iter().zip(vc.remainder()).enumerate() {
+                let d = vt - l;
                 acc[i] += if d > 0.0 { d } else { 0.0 };
             }
         }
-        for (i, (l, vt)) in lc.remainder().iter().zip(vc.remainder()).enumerate() {
-            let d = vt - l;
-            acc[i] += if d > 0.0 { d } else { 0.0 };
-        }
         t0 += len;
     }
-    acc.iter().sum()
+    for (o, acc) in out.iter_mut().zip(&accs) {
+        *o = acc.iter().sum();
+    }
 }
 
 impl CandidateGenerator for Family<'_> {
@@ -303,4 +315,57 @@ pub(crate) fn select_priced(
         rows: family.present.len(),
         rounds: out.rounds,
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::{Array2, Array3};
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(12))]
+
+        /// The tiled kernel gives, for every candidate of a tile, exactly (bit for bit) what
+        /// it gives for that candidate alone, and that is `sum_t max(0, v_t - L_kt)` with the
+        /// losses of `observation_loss` (summed here naively, so up to rounding).
+        #[test]
+        fn gains_of_a_tile_are_each_candidates_gain(
+            t in 1usize..700,
+            m in 1usize..4,
+            q in 1usize..3,
+            k in 1usize..20,
+            huber in any::<bool>(),
+            seed in 0u64..1000,
+        ) {
+            // A small deterministic generator (values in [-1, 1)).
+            let mut x = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let mut next = move || {
+                x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((x >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+            };
+            let regressors = Array2::from_shape_fn((t, m), |_| next());
+            let targets = Array2::from_shape_fn((t, q), |_| next());
+            let thetas = Array3::from_shape_fn((k, m + 1, q), |_| next());
+            let v: Vec<f64> = (0..t).map(|_| next().abs() * 2.0).collect();
+            let kind = if huber { LossKind::Huber { delta: 0.3 } } else { LossKind::Squared };
+            let cols: Vec<Vec<f64>> =
+                regressors.columns().into_iter().map(|c| c.to_vec()).collect();
+            let ys: Vec<Vec<f64>> = targets.columns().into_iter().map(|c| c.to_vec()).collect();
+            let views: Vec<ArrayView2<f64>> =
+                (0..k).map(|i| thetas.index_axis(Axis(0), i)).collect();
+            let mut tiled = vec![0.0; k];
+            gains(&views, &cols, &ys, kind, &v, &mut tiled);
+            let mut rows = Array2::zeros((k, t));
+            loss_matrix_into(thetas.view(), regressors.view(), targets.view(), kind, rows.view_mut());
+            for i in 0..k {
+                let mut alone = [0.0];
+                gains(&views[i..i + 1], &cols, &ys, kind, &v, &mut alone);
+                prop_assert_eq!(tiled[i].to_bits(), alone[0].to_bits());
+                let naive: f64 = rows.row(i).iter().zip(&v).map(|(l, vt)| (vt - l).max(0.0)).sum();
+                prop_assert!((tiled[i] - naive).abs() <= 1e-12 * naive.abs().max(1.0),
+                    "candidate {}: {} vs {}", i, tiled[i], naive);
+            }
+        }
+    }
 }
