@@ -17,8 +17,8 @@ use pwa_ident::arx::{ArxConfig, identify};
 use pwa_ident::order::{Order, order_path};
 use pwa_ident::ss::{SsConfig, identify_ss};
 use pwa_ident::structure::{
-    ChoiceRule, EarlyStop, ModesPoint, Pipeline, StructureConfig, SwitchIntervals, modes_path,
-    structure_arx_data,
+    ChoiceRule, EarlyStop, ModesPoint, Pipeline, StructureConfig, SwitchIntervals, ValidationLoss,
+    choose_modes, modes_path, structure_arx_data,
 };
 use pwa_ident::synth::{SsSpec, ss_data};
 
@@ -91,6 +91,18 @@ pub struct Args {
     /// off): candidates fitted among the observations the selection serves worst.
     #[arg(long)]
     worst_served: Option<usize>,
+    /// `StructureConfig::validation_loss` of the paths (`mean`, `median-capped:F`,
+    /// `one-mode-capped:F`; default: the library's).
+    #[arg(long)]
+    validation_loss: Option<ValidationLoss>,
+    /// Validation losses whose choices are printed beside the path's, from the same fold
+    /// predictions (`structure::choose_modes`; the early stop followed the path's own loss).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "mean,median-capped:20,one-mode-capped:1"
+    )]
+    compare: Vec<ValidationLoss>,
     /// Print every point of each path (s, cost, validation error and its standard error).
     #[arg(long)]
     verbose: bool,
@@ -132,8 +144,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.folds
     );
     println!(
-        "true  noise  seed  chosen  bic  all-iv  paired  rule        path s   fit s   ratio  order"
+        "true  noise  seed  chosen  bic  all-iv  paired  rule        path s   fit s   ratio  order  \
+         compare ({})",
+        compare_names(&args)
     );
+    let mut compared: Vec<Vec<usize>> = vec![vec![0; args.compare.len()]; args.noise.len()];
     // Per noise level: (sets, chosen right, BIC right, ratios, orders right).
     type Row = (f64, usize, usize, usize, Vec<f64>, usize, usize, usize);
     let mut summary: Vec<Row> = args
@@ -227,9 +242,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 };
                 let all_iv = all_intervals_choice(&out.path.points);
                 let paired = paired_choice(&out.path.points);
+                let cmp = compare(&args, &out.path.points, s_true, &mut compared[ni]);
                 println!(
                     "{s_true:>4}  {noise:>5.2}  {set_seed:>4}  {:>6}  {bic:>3}  {:>6}  {:>6}  \
-                     {rule:<10}  {path:>6.1}  {fit:>6.2}  {:>6.1}  {}",
+                     {rule:<10}  {path:>6.1}  {fit:>6.2}  {:>6.1}  {}  {cmp}",
                     out.path.chosen,
                     all_iv.map_or("-".into(), |c| c.to_string()),
                     paired.map_or("-".into(), |c| c.to_string()),
@@ -248,7 +264,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         }
     }
-    for (noise, sets, right, bic, ratios, orders, all_iv, paired) in &mut summary {
+    for (ni, (noise, sets, right, bic, ratios, orders, all_iv, paired)) in
+        summary.iter_mut().enumerate()
+    {
+        print_compared(&args, *noise, &compared[ni], *sets);
         ratios.sort_by(f64::total_cmp);
         let median = ratios.get(ratios.len() / 2).copied().unwrap_or(f64::NAN);
         println!(
@@ -285,8 +304,11 @@ fn run_ss(args: &Args) -> anyhow::Result<()> {
         args.ss_trials, args.ss_samples, base.segment, args.folds
     );
     println!(
-        "true  noise  seed  chosen  all-iv  paired  switches  path s   fit s   ratio  order  gap"
+        "true  noise  seed  chosen  all-iv  paired  switches  path s   fit s   ratio  order  gap  \
+         compare ({})",
+        compare_names(args)
     );
+    let mut compared: Vec<Vec<usize>> = vec![vec![0; args.compare.len()]; args.noise.len()];
     let orders: Vec<Order> = (1..=4).map(Order::State).collect();
     type Row = (f64, usize, usize, usize, usize, Vec<f64>, usize, usize);
     let mut summary: Vec<Row> = args
@@ -349,9 +371,10 @@ fn run_ss(args: &Args) -> anyhow::Result<()> {
                     .points
                     .get(s_true - 1)
                     .map_or(0, |p| p.switch_intervals);
+                let cmp = compare(args, &out.path.points, s_true, &mut compared[ni]);
                 println!(
                     "{s_true:>4}  {noise:>5.2}  {set_seed:>4}  {:>6}  {:>6}  {:>6}  {switches:>8}  \
-                     {:>6.1}  {fit:>6.2}  {ratio:>6.1}  {:>5}  {:>3}",
+                     {:>6.1}  {fit:>6.2}  {ratio:>6.1}  {:>5}  {:>3}  {cmp}",
                     out.path.chosen,
                     all_iv.map_or("-".into(), |c| c.to_string()),
                     paired.map_or("-".into(), |c| c.to_string()),
@@ -371,7 +394,10 @@ fn run_ss(args: &Args) -> anyhow::Result<()> {
             }
         }
     }
-    for (noise, sets, right, order, gap, ratios, all_iv, paired) in &mut summary {
+    for (ni, (noise, sets, right, order, gap, ratios, all_iv, paired)) in
+        summary.iter_mut().enumerate()
+    {
+        print_compared(args, *noise, &compared[ni], *sets);
         ratios.sort_by(f64::total_cmp);
         let pct = |k: usize| 100.0 * k as f64 / *sets as f64;
         println!(
@@ -409,6 +435,7 @@ fn structure_config(args: &Args, max_modes: usize) -> StructureConfig {
         validation_integer_time: args
             .validation_integer_time
             .unwrap_or(d.validation_integer_time),
+        validation_loss: args.validation_loss.unwrap_or(d.validation_loss),
         ..d
     }
 }
@@ -464,4 +491,40 @@ fn paired_choice(points: &[ModesPoint]) -> Option<usize> {
             mean <= (var / n).sqrt()
         })
         .map(|p| p.modes)
+}
+
+/// The `--compare` losses, for the header.
+fn compare_names(args: &Args) -> String {
+    let names: Vec<String> = args.compare.iter().map(|l| l.to_string()).collect();
+    names.join(" / ")
+}
+
+/// The choices of the `--compare` losses on one path (`a/b/c`), counting the right ones.
+fn compare(args: &Args, points: &[ModesPoint], s_true: usize, right: &mut [usize]) -> String {
+    let d = StructureConfig::default();
+    let c: Vec<String> = args
+        .compare
+        .iter()
+        .zip(right.iter_mut())
+        .map(|(&loss, r)| {
+            let c = choose_modes(points, loss, d.se_factor);
+            *r += usize::from(c == Some(s_true));
+            c.map_or("-".into(), |c| c.to_string())
+        })
+        .collect();
+    c.join("/")
+}
+
+/// The summary line of the `--compare` losses at one noise level.
+fn print_compared(args: &Args, noise: f64, right: &[usize], sets: usize) {
+    let c: Vec<String> = args
+        .compare
+        .iter()
+        .zip(right)
+        .map(|(l, r)| format!("{l} {r}/{sets}"))
+        .collect();
+    println!(
+        "noise {noise:.2}: from the same fold predictions, the true s chosen by {}",
+        c.join(", ")
+    );
 }

@@ -110,6 +110,12 @@ pub struct IdentifyArgs {
     /// 1..=MAX (default 8) by trial-wise held-out one-step error (see docs/structure.md).
     #[arg(long, value_name = "S|auto[:MAX]")]
     pub modes: crate::path::ModesArg,
+    /// With --modes auto: how a held-out trial's one-step errors make its validation error:
+    /// `mean` (the mean squared error), `median-capped:F` (each interval's error capped at F
+    /// times the trial's median) or `one-mode-capped:F` (capped at F times the trial's error
+    /// at s = 1) [default: mean] (docs/structure.md, "Validation loss").
+    #[arg(long, value_name = "LOSS")]
+    pub validation_loss: Option<pwa_ident::structure::ValidationLoss>,
     /// [io] Nearest neighbours c of each local least-squares candidate [default: 2 (m + 1)].
     #[arg(long, value_name = "C")]
     pub neighbours: Option<usize>,
@@ -442,6 +448,12 @@ fn check_data(data: &Dataset, args: &IdentifyArgs, path: &Path) -> anyhow::Resul
 
 /// Runs `pwa identify`; returns the number of warnings printed.
 pub fn run(args: IdentifyArgs) -> anyhow::Result<usize> {
+    if args.validation_loss.is_some() && !matches!(args.modes, crate::path::ModesArg::Auto(_)) {
+        bail!(
+            "--validation-loss: it chooses the held-out error of --modes auto; without it \
+             there is none (--order, --na and --nb auto keep the mean)"
+        );
+    }
     let wrong = misplaced(&args);
     if !wrong.is_empty() {
         let (form, other) = match args.form {

@@ -169,7 +169,8 @@ pub fn run(args: PathArgs) -> anyhow::Result<usize> {
     crate::identify::run(id)
 }
 
-/// The validation settings of the command line (`--switch-intervals`), defaults otherwise.
+/// The validation settings of the command line (`--switch-intervals`, `--validation-loss`),
+/// defaults otherwise.
 fn structure_config(args: &crate::identify::IdentifyArgs) -> StructureConfig {
     let defaults = StructureConfig::default();
     StructureConfig {
@@ -177,6 +178,7 @@ fn structure_config(args: &crate::identify::IdentifyArgs) -> StructureConfig {
             .ss
             .switch_intervals
             .map_or(defaults.switch_intervals, |w| w.setting()),
+        validation_loss: args.validation_loss.unwrap_or(defaults.validation_loss),
         ..defaults
     }
 }

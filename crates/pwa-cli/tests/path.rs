@@ -371,3 +371,49 @@ fn switch_intervals_reach_the_held_out_error() {
     assert!(!out.status.success());
     assert!(stderr(&out).contains("sometimes"), "{}", stderr(&out));
 }
+
+#[test]
+fn validation_loss_reaches_the_path() {
+    let dir = scratch("loss");
+    let data = fixture("pwarx", "pwarx_1d.csv");
+    let (model, report) = (dir.join("model.json"), dir.join("report.json"));
+    let run = |extra: &[&str]| {
+        let mut args = vec!["identify"];
+        args.extend(arx_args(
+            data.to_str().unwrap(),
+            model.to_str().unwrap(),
+            true,
+        ));
+        args.extend(extra);
+        pwa(&args)
+    };
+    let out = run(&[
+        "--modes",
+        "auto:4",
+        "--validation-loss",
+        "median-capped:20",
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stderr(&out).contains("chose s = 3"), "{}", stderr(&out));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(
+        r["modes_path"]["config"]["validation_loss"]["median-capped"],
+        20.0
+    );
+    // A bad factor is named by the parser; without --modes auto there is no held-out error.
+    let out = run(&["--modes", "auto:4", "--validation-loss", "median-capped:0"]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("factor"), "{}", stderr(&out));
+    std::fs::remove_file(&model).unwrap();
+    let out = run(&["--modes", "3", "--validation-loss", "mean"]);
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("--validation-loss"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!model.exists());
+}

@@ -207,6 +207,91 @@ pub struct StructureConfig {
     /// path may take (default [`VALIDATION_INTEGER_TIME`]; the user's limit when lower; 0: the
     /// certified LP and its rounding only). The fit at the chosen `s` keeps the user's limit.
     pub validation_integer_time: f64,
+    /// How a held-out trial's interval errors make its validation error (default
+    /// [`ValidationLoss::Mean`]). The order path keeps the mean.
+    pub validation_loss: ValidationLoss,
+}
+
+/// How the held-out one-step errors of a trial's sample intervals (each normalized as in the
+/// module docs) make that trial's validation error. Every variant is a held-out measure: it
+/// reads the fold model's predictions of the held-out trial and nothing else.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ValidationLoss {
+    /// Their mean (the mean squared one-step error). The default.
+    #[default]
+    Mean,
+    /// The mean of each interval's error capped at `factor` times the median of the trial's
+    /// interval errors (a bounded, Tukey-like loss on the robust noise scale of the trial;
+    /// `factor` finite and > 0): one sample the fold's partition puts in the wrong region
+    /// costs at most `factor * median / n`, whatever its error.
+    MedianCapped(f64),
+    /// The mean of each interval's error capped at `factor` times the same trial's validation
+    /// error at `s = 1` (its mean; `factor` finite and > 0): a sample no mode of the model
+    /// describes costs at most what `factor` samples of the one-mode model cost on average,
+    /// however far apart the two submodels are.
+    OneModeCapped(f64),
+}
+
+impl std::str::FromStr for ValidationLoss {
+    type Err = String;
+
+    /// `mean`, `median-capped:F` or `one-mode-capped:F` (`F` finite and > 0).
+    fn from_str(text: &str) -> Result<Self, String> {
+        let factor = |f: &str| -> Result<f64, String> {
+            match f.parse::<f64>() {
+                Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+                _ => Err(format!(
+                    "the cap's factor must be a finite number > 0, got `{f}`"
+                )),
+            }
+        };
+        match text.split_once(':') {
+            None if text == "mean" => Ok(ValidationLoss::Mean),
+            Some(("median-capped", f)) => factor(f).map(ValidationLoss::MedianCapped),
+            Some(("one-mode-capped", f)) => factor(f).map(ValidationLoss::OneModeCapped),
+            _ => Err(format!(
+                "expected `mean`, `median-capped:F` or `one-mode-capped:F`, got `{text}`"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for ValidationLoss {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ValidationLoss::Mean => write!(f, "mean"),
+            ValidationLoss::MedianCapped(x) => write!(f, "median-capped:{x}"),
+            ValidationLoss::OneModeCapped(x) => write!(f, "one-mode-capped:{x}"),
+        }
+    }
+}
+
+/// The validation error of one held-out trial under `loss` from its interval errors
+/// `errors` (normalized, see the module docs); `one_mode` is the trial's mean error at
+/// `s = 1` ([`ValidationLoss::OneModeCapped`]). `None` when `errors` is empty or the cap needs
+/// `one_mode` and it is absent.
+pub fn trial_loss(errors: &[f64], loss: ValidationLoss, one_mode: Option<f64>) -> Option<f64> {
+    if errors.is_empty() {
+        return None;
+    }
+    let n = errors.len() as f64;
+    let cap = match loss {
+        ValidationLoss::Mean => f64::INFINITY,
+        ValidationLoss::MedianCapped(f) => {
+            let mut e = errors.to_vec();
+            e.sort_by(f64::total_cmp);
+            let m = e.len() / 2;
+            let median = if e.len() % 2 == 1 {
+                e[m]
+            } else {
+                0.5 * (e[m - 1] + e[m])
+            };
+            f * median
+        }
+        ValidationLoss::OneModeCapped(f) => f * one_mode?,
+    };
+    Some(errors.iter().map(|&e| e.min(cap)).sum::<f64>() / n)
 }
 
 /// Which held-out sample intervals the validation error scores: a state-space interval
@@ -242,6 +327,7 @@ impl Default for StructureConfig {
             fold_refinement: true,
             fit_every_s: false,
             validation_integer_time: VALIDATION_INTEGER_TIME,
+            validation_loss: ValidationLoss::Mean,
         }
     }
 }
@@ -265,6 +351,15 @@ impl StructureConfig {
             return Err(IdentError::InvalidSetting {
                 name: "se_factor",
                 reason: format!("must be finite and >= 0, got {}", self.se_factor),
+            });
+        }
+        if let ValidationLoss::MedianCapped(f) | ValidationLoss::OneModeCapped(f) =
+            self.validation_loss
+            && !(f.is_finite() && f > 0.0)
+        {
+            return Err(IdentError::InvalidSetting {
+                name: "validation_loss",
+                reason: format!("the cap's factor must be finite and > 0, got {f}"),
             });
         }
         let t = self.validation_integer_time;
@@ -330,6 +425,13 @@ pub struct ModesPoint {
     /// Per trial, its held-out error (empty with one trial).
     #[serde(default)]
     pub trial_errors: Vec<Option<f64>>,
+    /// Per trial, the held-out mean error (as `trial_errors` with [`ValidationLoss::Mean`]).
+    #[serde(default)]
+    pub trial_mean_errors: Vec<Option<f64>>,
+    /// Per trial, the normalized errors of the scored intervals (not serialized: a whole data
+    /// set's worth); [`choose_modes`] reads them.
+    #[serde(skip)]
+    pub trial_intervals: Vec<Option<Vec<f64>>>,
     /// The mean held-out error over every sample interval, switches included (not used for
     /// the choice; reported beside it).
     #[serde(default)]
@@ -504,6 +606,8 @@ pub(crate) struct HeldOut {
     /// `None` where the fold's fit failed, a prediction is not finite, or every interval
     /// switches.
     pub errors: Vec<Option<f64>>,
+    /// Per trial: the normalized errors of the intervals `errors` averages.
+    pub intervals: Vec<Option<Vec<f64>>>,
     /// Per trial: the same over every interval (switches included), reported beside it.
     pub all_intervals: Vec<Option<f64>>,
     /// Held-out intervals left out of `errors` because they hold a switch.
@@ -555,6 +659,7 @@ impl HeldOut {
     fn new(trials: usize) -> Self {
         HeldOut {
             errors: vec![None; trials],
+            intervals: vec![None; trials],
             all_intervals: vec![None; trials],
             switch_intervals: 0,
             failures: Vec::new(),
@@ -584,14 +689,15 @@ impl HeldOut {
             };
             let total: f64 = rows.iter().map(|r| r.0).sum();
             self.all_intervals[i] = Some(total / (rows.len() as f64 * q));
-            let kept: Vec<f64> = rows.iter().filter(|r| !r.1).map(|r| r.0).collect();
+            let kept: Vec<f64> = rows.iter().filter(|r| !r.1).map(|r| r.0 / q).collect();
             self.switch_intervals += rows.len() - kept.len();
             if kept.is_empty() {
                 self.failures.push(format!(
                     "fold {fold}: every interval of trial {i} holds a switch"
                 ));
             } else {
-                self.errors[i] = Some(kept.iter().sum::<f64>() / (kept.len() as f64 * q));
+                self.errors[i] = Some(kept.iter().sum::<f64>() / kept.len() as f64);
+                self.intervals[i] = Some(kept);
             }
         }
         Ok(())
@@ -736,6 +842,53 @@ pub(crate) fn turned_up(
     i_best < points.len() - patience && tail.iter().all(|p| p.0.is_none_or(|e| e > limit))
 }
 
+/// Per trial of `h`, its validation error under `loss` (`one_mode`: the trials' mean errors at
+/// `s = 1`); with [`ValidationLoss::Mean`], `h.errors`.
+fn loss_errors(h: &HeldOut, loss: ValidationLoss, one_mode: &[Option<f64>]) -> Vec<Option<f64>> {
+    if loss == ValidationLoss::Mean {
+        return h.errors.clone();
+    }
+    h.intervals
+        .iter()
+        .enumerate()
+        .map(|(i, e)| trial_loss(e.as_deref()?, loss, one_mode.get(i).copied().flatten()))
+        .collect()
+}
+
+/// The `s` the one-standard-error rule chooses on the points of a path (validated, in
+/// increasing `s`) when each trial's validation error is its loss under `loss` (read off the
+/// points' [`ModesPoint::trial_intervals`], with `se_factor`): what [`modes_path`] would choose
+/// with that [`StructureConfig::validation_loss`] from the same fold predictions, among the
+/// `s` fitted or not tried on all the data (the validation's early stop aside, which read the
+/// path's own loss). `None` when no point has an error or a criterion.
+pub fn choose_modes(points: &[ModesPoint], loss: ValidationLoss, se_factor: f64) -> Option<usize> {
+    let one_mode = points.first().map_or(&[][..], |p| &p.trial_mean_errors[..]);
+    let scores: Vec<Score> = points
+        .iter()
+        .map(|p| {
+            let e: Vec<Option<f64>> = if p.trial_intervals.is_empty() {
+                Vec::new()
+            } else {
+                p.trial_intervals
+                    .iter()
+                    .enumerate()
+                    .map(|(i, e)| {
+                        trial_loss(e.as_deref()?, loss, one_mode.get(i).copied().flatten())
+                    })
+                    .collect()
+            };
+            let (error, se) = mean_se(&e);
+            Score {
+                error,
+                se,
+                fitted: !p.failures.iter().any(|f| f.starts_with("all data")),
+                criterion: p.criterion,
+            }
+        })
+        .collect();
+    one_standard_error(&scores, se_factor).map(|(i, _)| points[i].modes)
+}
+
 /// Mean of per-trial errors and its standard error `sd / sqrt(n)`; `None` when an error is
 /// missing or there are fewer than two.
 pub(crate) fn mean_se(errs: &[Option<f64>]) -> (Option<f64>, Option<f64>) {
@@ -813,6 +966,7 @@ pub fn modes_path(
     let k = config.folds.min(trials.len());
     let mut warnings = Vec::new();
     let mut held: Vec<Option<HeldOut>> = (0..max).map(|_| None).collect();
+    let mut stat: Vec<Vec<Option<f64>>> = vec![Vec::new(); max];
     let mut validated = 0;
     let t0 = Instant::now();
     if trials.len() < 2 {
@@ -841,7 +995,10 @@ pub fn modes_path(
                 config.switch_intervals,
             )?;
             fits.failures[s - 1].append(&mut h.failures);
-            scores.push(mean_se(&h.errors));
+            let one_mode = held[0].as_ref().map_or(&h.errors, |h1| &h1.errors).clone();
+            let e = loss_errors(&h, config.validation_loss, &one_mode);
+            scores.push(mean_se(&e));
+            stat[s - 1] = e;
             held[s - 1] = Some(h);
             validated = s;
             let stop = match config.early_stop {
@@ -859,9 +1016,7 @@ pub fn modes_path(
     let chosen = loop {
         let scores: Vec<Score> = (0..max)
             .map(|i| {
-                let (error, se) = held[i]
-                    .as_ref()
-                    .map_or((None, None), |h| mean_se(&h.errors));
+                let (error, se) = held[i].as_ref().map_or((None, None), |_| mean_se(&stat[i]));
                 Score {
                     error,
                     se,
@@ -892,13 +1047,15 @@ pub fn modes_path(
         };
         let h = held[s - 1].take();
         let (validation_error, validation_se) =
-            h.as_ref().map_or((None, None), |h| mean_se(&h.errors));
+            h.as_ref().map_or((None, None), |_| mean_se(&stat[s - 1]));
         let (all_intervals_error, all_intervals_se) = h
             .as_ref()
             .map_or((None, None), |h| mean_se(&h.all_intervals));
         let switch_intervals = h.as_ref().map_or(0, |h| h.switch_intervals);
         let validation_seconds = h.as_ref().map_or((0.0, 0.0), |h| h.seconds);
-        let trial_errors = h.map_or_else(Vec::new, |h| h.errors);
+        let trial_errors = std::mem::take(&mut stat[s - 1]);
+        let (trial_mean_errors, trial_intervals) =
+            h.map_or_else(|| (Vec::new(), Vec::new()), |h| (h.errors, h.intervals));
         points.push(ModesPoint {
             modes: s,
             cost: p.selection.integer_cost,
@@ -910,6 +1067,8 @@ pub fn modes_path(
             validation_error,
             validation_se,
             trial_errors,
+            trial_mean_errors,
+            trial_intervals,
             all_intervals_error,
             all_intervals_se,
             switch_intervals,

@@ -5,13 +5,15 @@
 
 use std::path::PathBuf;
 
+use proptest::prelude::*;
 use pwa_core::{CsvSpec, Dataset, RegressorSpec, load_csv};
 use pwa_ident::IdentError;
 use pwa_ident::arx::ArxConfig;
 use pwa_ident::candidates::Sampling;
 use pwa_ident::ss::SsConfig;
 use pwa_ident::structure::{
-    ChoiceRule, ModesPath, Pipeline, StructureConfig, modes_path, structure_arx_data,
+    ChoiceRule, ModesPath, ModesPoint, Pipeline, StructureConfig, ValidationLoss, choose_modes,
+    modes_path, structure_arx_data, trial_loss,
 };
 
 fn fixture(dir: &str, name: &str, outputs: &[&str]) -> Dataset {
@@ -161,5 +163,187 @@ fn bad_budgets_are_named() {
             assert!(reason.contains("only 3 candidates"), "{reason}");
         }
         other => panic!("{other}"),
+    }
+}
+
+/// A validated point of a hand-made path: per trial, its interval errors.
+fn point(s: usize, trials: Vec<Vec<f64>>) -> ModesPoint {
+    let mean = |e: &Vec<f64>| e.iter().sum::<f64>() / e.len() as f64;
+    let errors: Vec<Option<f64>> = trials.iter().map(|e| Some(mean(e))).collect();
+    ModesPoint {
+        modes: s,
+        cost: 1.0 / s as f64,
+        bound: 0.0,
+        lambda_range: None,
+        fitted_modes: Some(s),
+        training_error: None,
+        criterion: None,
+        validation_error: None,
+        validation_se: None,
+        trial_errors: errors.clone(),
+        trial_mean_errors: errors,
+        trial_intervals: trials.into_iter().map(Some).collect(),
+        all_intervals_error: None,
+        all_intervals_se: None,
+        switch_intervals: 0,
+        failures: Vec::new(),
+        validation_seconds: (0.0, 0.0),
+    }
+}
+
+/// 5 trials of 100 intervals at the noise level `level` (a fixed spread around it), with
+/// `outliers[i]` intervals of trial `i` set to `size`.
+fn trials(level: f64, outliers: [usize; 5], size: f64) -> Vec<Vec<f64>> {
+    (0..5)
+        .map(|i| {
+            (0..100)
+                .map(|j| {
+                    if j < outliers[i] {
+                        size
+                    } else {
+                        level * (1.0 + 0.5 * ((i * 100 + j) as f64).sin())
+                    }
+                })
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn capped_loss_by_hand() {
+    let e = [1.0, 2.0, 3.0, 100.0];
+    // Median 2.5, cap 5: (1 + 2 + 3 + 5) / 4.
+    let c = trial_loss(&e, ValidationLoss::MedianCapped(2.0), None).unwrap();
+    assert!((c - 2.75).abs() < 1e-12, "{c}");
+    // Cap 2 * 1.5 = 3: (1 + 2 + 3 + 3) / 4.
+    let c = trial_loss(&e, ValidationLoss::OneModeCapped(2.0), Some(1.5)).unwrap();
+    assert!((c - 2.25).abs() < 1e-12, "{c}");
+    assert_eq!(trial_loss(&e, ValidationLoss::Mean, None), Some(26.5));
+    assert_eq!(
+        trial_loss(&e, ValidationLoss::OneModeCapped(2.0), None),
+        None
+    );
+    assert_eq!(trial_loss(&[], ValidationLoss::Mean, None), None);
+    // Parsing and the setting's check.
+    assert_eq!("mean".parse::<ValidationLoss>(), Ok(ValidationLoss::Mean));
+    assert_eq!(
+        "median-capped:20".parse::<ValidationLoss>(),
+        Ok(ValidationLoss::MedianCapped(20.0))
+    );
+    for bad in [
+        "median-capped:0",
+        "one-mode-capped:x",
+        "median",
+        "trimmed:2",
+    ] {
+        assert!(bad.parse::<ValidationLoss>().is_err(), "{bad}");
+    }
+    let cfg = StructureConfig {
+        validation_loss: ValidationLoss::MedianCapped(f64::NAN),
+        ..StructureConfig::default()
+    };
+    let data = structure_arx_data(2, 0.3, 0.01, 2, 40, 3).unwrap();
+    let err = modes_path(&data, &arx(), &cfg).err().unwrap();
+    assert!(
+        matches!(
+            err,
+            IdentError::InvalidSetting {
+                name: "validation_loss",
+                ..
+            }
+        ),
+        "{err}"
+    );
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(32))]
+
+    /// One outlying interval moves the capped losses by a bounded amount (the loss stays at
+    /// most `factor` times the largest of the other errors, and is the same for any outlier
+    /// above the cap), while it moves the mean by exactly `(outlier - e_j) / n`.
+    #[test]
+    fn one_outlier_moves_the_capped_loss_by_a_bounded_amount(
+        e in prop::collection::vec(1e-5f64..1e-2, 5..60),
+        j in 0usize..60,
+        f in 1.0f64..50.0,
+    ) {
+        let j = j % e.len();
+        let n = e.len() as f64;
+        let max = e.iter().copied().fold(0.0, f64::max);
+        let one_mode = 1e-2;
+        let with = |x: f64| {
+            let mut v = e.clone();
+            v[j] = x;
+            v
+        };
+        for loss in [ValidationLoss::MedianCapped(f), ValidationLoss::OneModeCapped(f)] {
+            let a = trial_loss(&with(1e3), loss, Some(one_mode)).unwrap();
+            let b = trial_loss(&with(1e9), loss, Some(one_mode)).unwrap();
+            prop_assert!((a - b).abs() <= 1e-12 * a.max(1e-300), "{loss}: {a} vs {b}");
+            let bound = match loss {
+                ValidationLoss::MedianCapped(f) => f * max,
+                _ => f * one_mode,
+            };
+            prop_assert!(a <= bound * (1.0 + 1e-12), "{loss}: {a} above {bound}");
+        }
+        let m0 = trial_loss(&e, ValidationLoss::Mean, None).unwrap();
+        let m1 = trial_loss(&with(1e9), ValidationLoss::Mean, None).unwrap();
+        prop_assert!(((m1 - m0) - (1e9 - e[j]) / n).abs() <= 1e-6 * m1);
+    }
+}
+
+/// A hand-made path (5 trials, 100 intervals each, noise level 1e-4) with the true s = 3:
+/// s = 1 predicts nothing well; s = 2 misses a region of 5 intervals per trial (error 0.5
+/// each); at s = 3 the fold partitions put one interval next to a boundary in the wrong
+/// region on two trials, far from its submodel (error 20); s = 4 misplaces the same intervals
+/// but into a nearer submodel (error 2) and fits the noise 5 % worse. The mean follows the
+/// size of the two misplaced errors and picks 4; capped at 20 times the trial's median (or
+/// at the one-mode error) each misplaced interval costs the cap, and s = 3 is chosen; the
+/// missing region of s = 2 still costs 5 caps per trial, so 2 is not.
+#[test]
+fn capped_loss_picks_the_true_s_where_the_mean_picks_too_many() {
+    let points = vec![
+        point(1, trials(0.3, [0; 5], 0.0)),
+        point(2, trials(1e-4, [5; 5], 0.5)),
+        point(3, trials(1e-4, [0, 1, 1, 0, 0], 20.0)),
+        point(4, trials(1.05e-4, [0, 1, 1, 0, 0], 2.0)),
+    ];
+    assert_eq!(choose_modes(&points, ValidationLoss::Mean, 1.0), Some(4));
+    assert_eq!(
+        choose_modes(&points, ValidationLoss::MedianCapped(20.0), 1.0),
+        Some(3)
+    );
+    assert_eq!(
+        choose_modes(&points, ValidationLoss::OneModeCapped(1.0), 1.0),
+        Some(3)
+    );
+}
+
+#[test]
+fn capped_loss_on_the_three_mode_fixture() {
+    let data = fixture("pwarx", "pwarx_1d.csv", &["y"]);
+    let cfg = StructureConfig {
+        validation_loss: ValidationLoss::MedianCapped(20.0),
+        ..structure(4)
+    };
+    let out = modes_path(&data, &arx(), &cfg).unwrap();
+    check_path(&out.path, 3);
+    assert_eq!(out.path.chosen, 3, "{:#?}", out.path.points);
+    // The path's choice is the rule's on its own points' losses.
+    assert_eq!(
+        choose_modes(&out.path.points, cfg.validation_loss, 1.0),
+        Some(3)
+    );
+    for p in out
+        .path
+        .points
+        .iter()
+        .filter(|p| p.validation_error.is_some())
+    {
+        // Each trial's loss is at most its mean error (a cap only lowers errors).
+        for (c, m) in p.trial_errors.iter().zip(&p.trial_mean_errors) {
+            assert!(c.unwrap() <= m.unwrap() * (1.0 + 1e-12));
+        }
     }
 }
