@@ -31,6 +31,10 @@
 //!   error is at most `validation_error(s_best) + se_factor * validation_se(s_best)` (the
 //!   one-standard-error rule with `se_factor = 1`). With one trial there is nothing to hold
 //!   out: the documented fallback is the least criterion, with a warning in the path.
+//! * Validation loss ([`StructureConfig::validation_loss`]): a trial's error is the mean of its
+//!   interval errors, or of them capped at a multiple of the trial's median or of its error at
+//!   `s = 1` ([`ValidationLoss`]), so that one sample put in the wrong region next to a
+//!   boundary does not weigh like a missing region.
 //!
 //! See `docs/structure.md`.
 
@@ -418,11 +422,13 @@ pub struct ModesPoint {
     /// Its information criterion (BIC, see the module docs).
     pub criterion: Option<f64>,
     /// Mean held-out error over the trials (each trial's over its sample intervals without a
-    /// switch of the fold model's partition); `None` with one trial or when a fold's fit failed.
+    /// switch of the fold model's partition, under [`StructureConfig::validation_loss`]);
+    /// `None` with one trial or when a fold's fit failed.
     pub validation_error: Option<f64>,
     /// Standard error of `validation_error`.
     pub validation_se: Option<f64>,
-    /// Per trial, its held-out error (empty with one trial).
+    /// Per trial, its held-out error under [`StructureConfig::validation_loss`] (empty with one
+    /// trial).
     #[serde(default)]
     pub trial_errors: Vec<Option<f64>>,
     /// Per trial, the held-out mean error (as `trial_errors` with [`ValidationLoss::Mean`]).
