@@ -435,7 +435,7 @@ fn structure_config(args: &Args, max_modes: usize) -> StructureConfig {
         validation_integer_time: args
             .validation_integer_time
             .unwrap_or(d.validation_integer_time),
-        validation_loss: args.validation_loss.unwrap_or(d.validation_loss),
+        validation_loss: args.validation_loss.or(d.validation_loss),
         ..d
     }
 }

@@ -113,7 +113,8 @@ pub struct IdentifyArgs {
     /// With --modes auto: how a held-out trial's one-step errors make its validation error:
     /// `mean` (the mean squared error), `median-capped:F` (each interval's error capped at F
     /// times the trial's median) or `one-mode-capped:F` (capped at F times the trial's error
-    /// at s = 1) [default: mean] (docs/structure.md, "Validation loss").
+    /// at s = 1) [default: median-capped:20 with --form io, mean with --form ss]
+    /// (docs/structure.md, "Validation loss").
     #[arg(long, value_name = "LOSS")]
     pub validation_loss: Option<pwa_ident::structure::ValidationLoss>,
     /// [io] Nearest neighbours c of each local least-squares candidate [default: 2 (m + 1)].

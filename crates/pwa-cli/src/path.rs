@@ -178,7 +178,7 @@ fn structure_config(args: &crate::identify::IdentifyArgs) -> StructureConfig {
             .ss
             .switch_intervals
             .map_or(defaults.switch_intervals, |w| w.setting()),
-        validation_loss: args.validation_loss.unwrap_or(defaults.validation_loss),
+        validation_loss: args.validation_loss.or(defaults.validation_loss),
         ..defaults
     }
 }

@@ -34,7 +34,8 @@
 //! * Validation loss ([`StructureConfig::validation_loss`]): a trial's error is the mean of its
 //!   interval errors, or of them capped at a multiple of the trial's median or of its error at
 //!   `s = 1` ([`ValidationLoss`]), so that one sample put in the wrong region next to a
-//!   boundary does not weigh like a missing region.
+//!   boundary does not weigh like a missing region. Default per pipeline
+//!   ([`ValidationLoss::default_for`]): the median cap for PWARX, the mean for state space.
 //!
 //! See `docs/structure.md`.
 
@@ -211,30 +212,54 @@ pub struct StructureConfig {
     /// path may take (default [`VALIDATION_INTEGER_TIME`]; the user's limit when lower; 0: the
     /// certified LP and its rounding only). The fit at the chosen `s` keeps the user's limit.
     pub validation_integer_time: f64,
-    /// How a held-out trial's interval errors make its validation error (default
-    /// [`ValidationLoss::Mean`]). The order path keeps the mean.
-    pub validation_loss: ValidationLoss,
+    /// How a held-out trial's interval errors make its validation error; `None` (the default):
+    /// the pipeline's, [`ValidationLoss::default_for`] (PWARX
+    /// `MedianCapped(`[`PWARX_CAP_FACTOR`]`)`, state space `Mean`). The path records the loss it
+    /// used in [`ModesPath::config`]. The order path keeps the mean.
+    pub validation_loss: Option<ValidationLoss>,
 }
+
+/// The factor of the PWARX pipeline's default validation loss,
+/// [`ValidationLoss::MedianCapped`]`(20)`: for Gaussian one-step errors the median of the squared
+/// normalized error is about `0.45 sigma^2`, so the cap is about `(3 sigma)^2` and only errors
+/// beyond three standard deviations are bounded (set before any measurement, not tuned;
+/// docs/structure.md, "Validation loss").
+pub const PWARX_CAP_FACTOR: f64 = 20.0;
 
 /// How the held-out one-step errors of a trial's sample intervals (each normalized as in the
 /// module docs) make that trial's validation error. Every variant is a held-out measure: it
 /// reads the fold model's predictions of the held-out trial and nothing else.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ValidationLoss {
-    /// Their mean (the mean squared one-step error). The default.
-    #[default]
+    /// Their mean (the mean squared one-step error). The state-space pipeline's default.
     Mean,
     /// The mean of each interval's error capped at `factor` times the median of the trial's
     /// interval errors (a bounded, Tukey-like loss on the robust noise scale of the trial;
     /// `factor` finite and > 0): one sample the fold's partition puts in the wrong region
-    /// costs at most `factor * median / n`, whatever its error.
+    /// costs at most `factor * median / n`, whatever its error. The PWARX pipeline's default,
+    /// with [`PWARX_CAP_FACTOR`].
     MedianCapped(f64),
     /// The mean of each interval's error capped at `factor` times the same trial's validation
     /// error at `s = 1` (its mean; `factor` finite and > 0): a sample no mode of the model
     /// describes costs at most what `factor` samples of the one-mode model cost on average,
     /// however far apart the two submodels are.
     OneModeCapped(f64),
+}
+
+impl ValidationLoss {
+    /// The default loss of `pipeline`'s path: `MedianCapped(`[`PWARX_CAP_FACTOR`]`)` for
+    /// PWARX, where the held-out errors that decide a wrong `s` are a few regressors next to a
+    /// region boundary that the fold's partition puts in the neighbouring region (their error
+    /// weighs like a missing region's under the mean); `Mean` for state space, whose held-out
+    /// errors go through estimated states and are heavy-tailed at every `s`, so a cap there
+    /// flattens the differences between `s` (measured, docs/structure.md).
+    pub fn default_for(pipeline: &Pipeline) -> ValidationLoss {
+        match pipeline {
+            Pipeline::Arx(_) => ValidationLoss::MedianCapped(PWARX_CAP_FACTOR),
+            Pipeline::Ss(_) => ValidationLoss::Mean,
+        }
+    }
 }
 
 impl std::str::FromStr for ValidationLoss {
@@ -331,7 +356,7 @@ impl Default for StructureConfig {
             fold_refinement: true,
             fit_every_s: false,
             validation_integer_time: VALIDATION_INTEGER_TIME,
-            validation_loss: ValidationLoss::Mean,
+            validation_loss: None,
         }
     }
 }
@@ -357,7 +382,7 @@ impl StructureConfig {
                 reason: format!("must be finite and >= 0, got {}", self.se_factor),
             });
         }
-        if let ValidationLoss::MedianCapped(f) | ValidationLoss::OneModeCapped(f) =
+        if let Some(ValidationLoss::MedianCapped(f) | ValidationLoss::OneModeCapped(f)) =
             self.validation_loss
             && !(f.is_finite() && f > 0.0)
         {
@@ -921,6 +946,14 @@ pub fn modes_path(
 ) -> Result<ModesChoice, IdentError> {
     let start = Instant::now();
     config.validate()?;
+    // The loss used, recorded in the path's config.
+    let loss_kind = config
+        .validation_loss
+        .unwrap_or_else(|| ValidationLoss::default_for(pipeline));
+    let config = &StructureConfig {
+        validation_loss: Some(loss_kind),
+        ..config.clone()
+    };
     let var = output_variances(data);
     let max = config.max_modes;
     let trials = data.trials();
@@ -1002,7 +1035,7 @@ pub fn modes_path(
             )?;
             fits.failures[s - 1].append(&mut h.failures);
             let one_mode = held[0].as_ref().map_or(&h.errors, |h1| &h1.errors).clone();
-            let e = loss_errors(&h, config.validation_loss, &one_mode);
+            let e = loss_errors(&h, loss_kind, &one_mode);
             scores.push(mean_se(&e));
             stat[s - 1] = e;
             held[s - 1] = Some(h);

@@ -12,8 +12,8 @@ use pwa_ident::arx::ArxConfig;
 use pwa_ident::candidates::Sampling;
 use pwa_ident::ss::SsConfig;
 use pwa_ident::structure::{
-    ChoiceRule, ModesPath, ModesPoint, Pipeline, StructureConfig, ValidationLoss, choose_modes,
-    modes_path, structure_arx_data, trial_loss,
+    ChoiceRule, ModesPath, ModesPoint, PWARX_CAP_FACTOR, Pipeline, StructureConfig, ValidationLoss,
+    choose_modes, modes_path, structure_arx_data, trial_loss,
 };
 
 fn fixture(dir: &str, name: &str, outputs: &[&str]) -> Dataset {
@@ -82,7 +82,13 @@ fn check_path(path: &ModesPath, trials: usize) {
 #[test]
 fn three_mode_fixture_gives_three() {
     let data = fixture("pwarx", "pwarx_1d.csv", &["y"]);
-    let out = modes_path(&data, &arx(), &structure(4)).unwrap();
+    // The plain mean (the capped PWARX default is the test below), so that the held-out error
+    // equals the error over every interval when none is left out.
+    let cfg = StructureConfig {
+        validation_loss: Some(ValidationLoss::Mean),
+        ..structure(4)
+    };
+    let out = modes_path(&data, &arx(), &cfg).unwrap();
     check_path(&out.path, 3);
     assert_eq!(out.path.rule, ChoiceRule::OneStandardError);
     assert_eq!(out.path.chosen, 3, "{:#?}", out.path.points);
@@ -239,7 +245,7 @@ fn capped_loss_by_hand() {
         assert!(bad.parse::<ValidationLoss>().is_err(), "{bad}");
     }
     let cfg = StructureConfig {
-        validation_loss: ValidationLoss::MedianCapped(f64::NAN),
+        validation_loss: Some(ValidationLoss::MedianCapped(f64::NAN)),
         ..StructureConfig::default()
     };
     let data = structure_arx_data(2, 0.3, 0.01, 2, 40, 3).unwrap();
@@ -323,18 +329,16 @@ fn capped_loss_picks_the_true_s_where_the_mean_picks_too_many() {
 #[test]
 fn capped_loss_on_the_three_mode_fixture() {
     let data = fixture("pwarx", "pwarx_1d.csv", &["y"]);
-    let cfg = StructureConfig {
-        validation_loss: ValidationLoss::MedianCapped(20.0),
-        ..structure(4)
-    };
+    // The PWARX default (no loss set) is the median cap, recorded in the path.
+    let cfg = structure(4);
+    assert_eq!(cfg.validation_loss, None);
     let out = modes_path(&data, &arx(), &cfg).unwrap();
+    let loss = ValidationLoss::MedianCapped(PWARX_CAP_FACTOR);
+    assert_eq!(out.path.config.validation_loss, Some(loss));
     check_path(&out.path, 3);
     assert_eq!(out.path.chosen, 3, "{:#?}", out.path.points);
     // The path's choice is the rule's on its own points' losses.
-    assert_eq!(
-        choose_modes(&out.path.points, cfg.validation_loss, 1.0),
-        Some(3)
-    );
+    assert_eq!(choose_modes(&out.path.points, loss, 1.0), Some(3));
     for p in out
         .path
         .points
