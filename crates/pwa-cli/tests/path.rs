@@ -1,27 +1,14 @@
 //! `pwa identify --modes auto[:MAX]` and `pwa path` on the 3-mode PWARX and the 2-mode
 //! state-space fixtures, and their bad inputs.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+mod common;
 
-fn fixture(dir: &str, name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures")
-        .join(dir)
-        .join(name)
-}
+use std::process::Output;
 
-fn scratch(test: &str) -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("pwa-cli-path-{test}"));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+use common::{fixture, pwa};
 
-fn pwa(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pwa"))
-        .args(args)
-        .output()
-        .unwrap()
+fn scratch(test: &str) -> std::path::PathBuf {
+    common::scratch(&format!("path-{test}"))
 }
 
 fn stderr(out: &Output) -> String {
