@@ -879,7 +879,17 @@ fn loss_errors(h: &HeldOut, loss: ValidationLoss, one_mode: &[Option<f64>]) -> V
     if loss == ValidationLoss::Mean {
         return h.errors.clone();
     }
-    h.intervals
+    trial_losses(&h.intervals, loss, one_mode)
+}
+
+/// Per trial, [`trial_loss`] of its interval errors (`None` where a trial has none), with
+/// `one_mode[i]` the trial's mean error at `s = 1`.
+fn trial_losses(
+    intervals: &[Option<Vec<f64>>],
+    loss: ValidationLoss,
+    one_mode: &[Option<f64>],
+) -> Vec<Option<f64>> {
+    intervals
         .iter()
         .enumerate()
         .map(|(i, e)| trial_loss(e.as_deref()?, loss, one_mode.get(i).copied().flatten()))
@@ -897,17 +907,7 @@ pub fn choose_modes(points: &[ModesPoint], loss: ValidationLoss, se_factor: f64)
     let scores: Vec<Score> = points
         .iter()
         .map(|p| {
-            let e: Vec<Option<f64>> = if p.trial_intervals.is_empty() {
-                Vec::new()
-            } else {
-                p.trial_intervals
-                    .iter()
-                    .enumerate()
-                    .map(|(i, e)| {
-                        trial_loss(e.as_deref()?, loss, one_mode.get(i).copied().flatten())
-                    })
-                    .collect()
-            };
+            let e = trial_losses(&p.trial_intervals, loss, one_mode);
             let (error, se) = mean_se(&e);
             Score {
                 error,
