@@ -532,6 +532,22 @@ impl Qp<'_> {
         best
     }
 
+    /// Whether row `t`, linearized on its term `k`, is contradicted by the point: that term
+    /// `u_k` is negative or below the row's largest term `u` (its hinge), beyond `tolerance`.
+    fn linear_term_wrong(
+        &self,
+        margins: &Array2<f64>,
+        biases: &Array1<f64>,
+        t: usize,
+        k: usize,
+        u: f64,
+        tolerance: f64,
+    ) -> bool {
+        let y = self.labels[t];
+        let uk = 1.0 - margins[[t, k]] - (biases[y] - biases[k]);
+        uk < -tolerance || uk < u - tolerance
+    }
+
     /// Moves the rows whose state the point (`margins`, `biases`) contradicts, returns how many
     /// moved: a row left out ([`RowState::Out`]) with a hinge above `tolerance` enters, as
     /// [`RowState::Linear`] if deep in the linear regime of one constraint (its largest `u_j`
@@ -563,13 +579,11 @@ impl Qp<'_> {
                     };
                     moved += 1;
                 }
-                RowState::Linear(k) => {
-                    let y = self.labels[t];
-                    let uk = 1.0 - margins[[t, k]] - (biases[y] - biases[k]);
-                    if uk < -tolerance || uk < u - tolerance {
-                        *st = RowState::In;
-                        moved += 1;
-                    }
+                RowState::Linear(k)
+                    if self.linear_term_wrong(margins, biases, t, k, u, tolerance) =>
+                {
+                    *st = RowState::In;
+                    moved += 1;
                 }
                 _ => {}
             }
@@ -603,9 +617,7 @@ impl Qp<'_> {
                 match state[t] {
                     RowState::Out => u > tolerance,
                     RowState::Linear(k) => {
-                        let y = self.labels[t];
-                        let uk = 1.0 - margins[[t, k]] - (biases[y] - biases[k]);
-                        uk < -tolerance || uk < u - tolerance
+                        self.linear_term_wrong(margins, biases, t, k, u, tolerance)
                     }
                     RowState::In => false,
                 }
