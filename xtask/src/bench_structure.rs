@@ -17,8 +17,8 @@ use pwa_ident::arx::{ArxConfig, identify};
 use pwa_ident::order::{Order, order_path};
 use pwa_ident::ss::{SsConfig, identify_ss};
 use pwa_ident::structure::{
-    ChoiceRule, EarlyStop, ModesPoint, Pipeline, StructureConfig, SwitchIntervals, ValidationLoss,
-    choose_modes, modes_path, structure_arx_data,
+    ChoiceRule, EarlyStop, ModesPoint, Pipeline, StructureConfig, SwitchIntervals, Tolerance,
+    ValidationLoss, choose_modes, modes_path, structure_arx_data,
 };
 use pwa_ident::synth::{SsSpec, ss_data};
 
@@ -95,6 +95,14 @@ pub struct Args {
     /// `one-mode-capped:F`; default: the library's).
     #[arg(long)]
     validation_loss: Option<ValidationLoss>,
+    /// `StructureConfig::tolerance` of the paths (`best-se`, `difference-se`; default: the
+    /// library's).
+    #[arg(long)]
+    tolerance: Option<Tolerance>,
+    /// Tolerances of the rule whose choices are printed, for each `--compare` loss, beside the
+    /// path's (`a,b` per loss, in this order).
+    #[arg(long, value_delimiter = ',', default_value = "best-se,difference-se")]
+    compare_tolerances: Vec<Tolerance>,
     /// Validation losses whose choices are printed beside the path's, from the same fold
     /// predictions (`structure::choose_modes`; the early stop followed the path's own loss).
     #[arg(
@@ -106,6 +114,10 @@ pub struct Args {
     /// Print every point of each path (s, cost, validation error and its standard error).
     #[arg(long)]
     verbose: bool,
+    /// PWARX family: write each set's path to `DIR/SET.json` (per `s`: cost, fitted modes,
+    /// failures and the held-out interval errors of every trial), for analysis off line.
+    #[arg(long)]
+    dump: Option<std::path::PathBuf>,
     /// State-space family: trials per set.
     #[arg(long, default_value_t = 10)]
     ss_trials: usize,
@@ -148,7 +160,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
          compare ({})",
         compare_names(&args)
     );
-    let mut compared: Vec<Vec<usize>> = vec![vec![0; args.compare.len()]; args.noise.len()];
+    let mut compared: Vec<Vec<usize>> =
+        vec![vec![0; compared_rules(&args).len()]; args.noise.len()];
     // Per noise level: (sets, chosen right, BIC right, ratios, orders right).
     type Row = (f64, usize, usize, usize, Vec<f64>, usize, usize, usize);
     let mut summary: Vec<Row> = args
@@ -194,6 +207,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                             p.failures
                         );
                     }
+                }
+                if let Some(dir) = &args.dump {
+                    dump_path(dir, set_seed, s_true, noise, &out.path)?;
                 }
                 let path = out.path.seconds;
                 if args.verbose {
@@ -308,7 +324,7 @@ fn run_ss(args: &Args) -> anyhow::Result<()> {
          compare ({})",
         compare_names(args)
     );
-    let mut compared: Vec<Vec<usize>> = vec![vec![0; args.compare.len()]; args.noise.len()];
+    let mut compared: Vec<Vec<usize>> = vec![vec![0; compared_rules(args).len()]; args.noise.len()];
     let orders: Vec<Order> = (1..=4).map(Order::State).collect();
     type Row = (f64, usize, usize, usize, usize, Vec<f64>, usize, usize);
     let mut summary: Vec<Row> = args
@@ -436,6 +452,7 @@ fn structure_config(args: &Args, max_modes: usize) -> StructureConfig {
             .validation_integer_time
             .unwrap_or(d.validation_integer_time),
         validation_loss: args.validation_loss.or(d.validation_loss),
+        tolerance: args.tolerance.or(d.tolerance),
         ..d
     }
 }
@@ -493,35 +510,84 @@ fn paired_choice(points: &[ModesPoint]) -> Option<usize> {
         .map(|p| p.modes)
 }
 
-/// The `--compare` losses, for the header.
-fn compare_names(args: &Args) -> String {
-    let names: Vec<String> = args.compare.iter().map(|l| l.to_string()).collect();
-    names.join(" / ")
+/// Writes `path` to `dir/SET.json` (`--dump`).
+fn dump_path(
+    dir: &std::path::Path,
+    set: u64,
+    s_true: usize,
+    noise: f64,
+    path: &pwa_ident::structure::ModesPath,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let points: Vec<serde_json::Value> = path
+        .points
+        .iter()
+        .map(|p| {
+            serde_json::json!({
+                "s": p.modes,
+                "cost": p.cost,
+                "fitted_modes": p.fitted_modes,
+                "failures": p.failures,
+                "trial_intervals": p.trial_intervals,
+            })
+        })
+        .collect();
+    let v = serde_json::json!({
+        "set": set,
+        "true": s_true,
+        "noise": noise,
+        "chosen": path.chosen,
+        "validated": path.validated,
+        "points": points,
+    });
+    std::fs::write(dir.join(format!("{set}.json")), serde_json::to_string(&v)?)?;
+    Ok(())
 }
 
-/// The choices of the `--compare` losses on one path (`a/b/c`), counting the right ones.
+/// The `--compare` losses and tolerances, in the order of their choices.
+fn compared_rules(args: &Args) -> Vec<(ValidationLoss, Tolerance)> {
+    args.compare
+        .iter()
+        .flat_map(|&l| args.compare_tolerances.iter().map(move |&t| (l, t)))
+        .collect()
+}
+
+/// The `--compare` losses and tolerances, for the header.
+fn compare_names(args: &Args) -> String {
+    let t: Vec<String> = args
+        .compare_tolerances
+        .iter()
+        .map(|t| t.to_string())
+        .collect();
+    let names: Vec<String> = args.compare.iter().map(|l| l.to_string()).collect();
+    format!("{}; per loss {}", names.join(" / "), t.join(","))
+}
+
+/// The choices of the `--compare` losses and tolerances on one path (`a,b/c,d/...`), counting
+/// the right ones.
 fn compare(args: &Args, points: &[ModesPoint], s_true: usize, right: &mut [usize]) -> String {
     let d = StructureConfig::default();
-    let c: Vec<String> = args
-        .compare
-        .iter()
+    let c: Vec<String> = compared_rules(args)
+        .into_iter()
         .zip(right.iter_mut())
-        .map(|(&loss, r)| {
-            let c = choose_modes(points, loss, d.se_factor);
+        .map(|((loss, tolerance), r)| {
+            let c = choose_modes(points, loss, d.se_factor, tolerance);
             *r += usize::from(c == Some(s_true));
             c.map_or("-".into(), |c| c.to_string())
         })
         .collect();
-    c.join("/")
+    c.chunks(args.compare_tolerances.len().max(1))
+        .map(|g| g.join(","))
+        .collect::<Vec<_>>()
+        .join("/")
 }
 
 /// The summary line of the `--compare` losses at one noise level.
 fn print_compared(args: &Args, noise: f64, right: &[usize], sets: usize) {
-    let c: Vec<String> = args
-        .compare
+    let c: Vec<String> = compared_rules(args)
         .iter()
         .zip(right)
-        .map(|(l, r)| format!("{l} {r}/{sets}"))
+        .map(|((l, t), r)| format!("{l} {t} {r}/{sets}"))
         .collect();
     println!(
         "noise {noise:.2}: from the same fold predictions, the true s chosen by {}",

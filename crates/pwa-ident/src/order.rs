@@ -40,8 +40,8 @@ use serde::{Deserialize, Serialize};
 use crate::IdentError;
 use crate::ss::{SsConfig, ss_candidates};
 use crate::structure::{
-    ChoiceRule, Pipeline, PipelineReport, Score, StructureConfig, held_out_errors, mean_se,
-    one_standard_error, one_step_sse, output_variances, parameters,
+    ChoiceRule, Pipeline, PipelineReport, Score, StructureConfig, Tolerance, held_out_errors,
+    mean_se, one_standard_error, one_step_sse, output_variances, parameters,
 };
 
 /// A model order tried by [`order_path`].
@@ -252,11 +252,12 @@ pub fn order_path(
             criterion: p.criterion,
         })
         .collect();
-    let (chosen_index, rule) = one_standard_error(&scores, config.se_factor).ok_or_else(|| {
-        IdentError::Unidentifiable {
+    // The order path keeps the textbook tolerance (the modes path's default per pipeline was
+    // measured on the modes only).
+    let (chosen_index, rule) = one_standard_error(&scores, config.se_factor, Tolerance::BestSe)
+        .ok_or_else(|| IdentError::Unidentifiable {
             reason: "no order gave a model with finite one-step predictions".into(),
-        }
-    })?;
+        })?;
     let (singular_values, gap_order) = match pipeline {
         Pipeline::Ss(c) => singular_value_gap(data, c, orders),
         Pipeline::Arx(_) => (None, None),

@@ -28,8 +28,11 @@
 //!   normalized as above, `n ln(RSS / n) + k ln n` with `n` residuals and `k` parameters (the
 //!   submodels' entries plus `(s - 1)(d + 1)` for the partition's hyperplanes in dimension `d`).
 //! * Choice: `s_best` minimises the validation error; the chosen `s` is the smallest whose
-//!   error is at most `validation_error(s_best) + se_factor * validation_se(s_best)` (the
-//!   one-standard-error rule with `se_factor = 1`). With one trial there is nothing to hold
+//!   error is at most `validation_error(s_best) + se_factor * SE` (the one-standard-error rule
+//!   with `se_factor = 1`), `SE` the standard error of the difference of the two errors,
+//!   `sqrt(validation_se(s)^2 + validation_se(s_best)^2)` ([`Tolerance::DifferenceSe`], the
+//!   PWARX default), or `validation_se(s_best)` alone ([`Tolerance::BestSe`], the state-space
+//!   default; [`StructureConfig::tolerance`]). With one trial there is nothing to hold
 //!   out: the documented fallback is the least criterion, with a warning in the path.
 //! * Validation loss ([`StructureConfig::validation_loss`]): a trial's error is the mean of its
 //!   interval errors, or of them capped at a multiple of the trial's median or of its error at
@@ -186,8 +189,8 @@ pub struct StructureConfig {
     pub max_modes: usize,
     /// Folds of the trial-wise validation (default 5; at least 2): `min(folds, trials)` are used.
     pub folds: usize,
-    /// The tolerance of the choice in standard errors of the best validation error (default 1:
-    /// the one-standard-error rule; finite, >= 0).
+    /// The tolerance of the choice in standard errors (default 1: the one-standard-error rule;
+    /// finite, >= 0); which standard error is [`StructureConfig::tolerance`].
     pub se_factor: f64,
     /// Which held-out sample intervals the validation error scores (default
     /// [`SwitchIntervals::Auto`]).
@@ -217,6 +220,72 @@ pub struct StructureConfig {
     /// `MedianCapped(`[`PWARX_CAP_FACTOR`]`)`, state space `Mean`). The path records the loss it
     /// used in [`ModesPath::config`]. The order path keeps the mean.
     pub validation_loss: Option<ValidationLoss>,
+    /// Which standard error sets the rule's tolerance ([`Tolerance`]); `None` (the default):
+    /// the pipeline's, [`Tolerance::default_for`]. The path records the one it used in
+    /// [`ModesPath::config`]. The order path keeps [`Tolerance::BestSe`].
+    #[serde(default)]
+    pub tolerance: Option<Tolerance>,
+}
+
+/// Which standard error the one-standard-error rule adds to the least held-out error
+/// `e(s_best)` to make the limit a smaller `s` must meet: `e(s) <= e(s_best) + se_factor * SE`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Tolerance {
+    /// `SE = se(s_best)`, the standard error of the least error alone (the textbook rule).
+    /// The state-space pipeline's default.
+    #[default]
+    BestSe,
+    /// `SE = sqrt(se(s)^2 + se(s_best)^2)`, the standard error of the difference `e(s) -
+    /// e(s_best)` of two independent means: the candidate's own uncertainty counts as well as
+    /// the best point's. A least error whose trials happen to be all well predicted (a small
+    /// `se(s_best)`) then no longer rejects a smaller `s` whose error is as uncertain as its
+    /// difference to the best. The PWARX pipeline's default (measured, docs/structure.md).
+    DifferenceSe,
+}
+
+impl Tolerance {
+    /// The default of `pipeline`'s path: [`Tolerance::DifferenceSe`] for PWARX,
+    /// [`Tolerance::BestSe`] for state space (not measured there with the other rule).
+    pub fn default_for(pipeline: &Pipeline) -> Tolerance {
+        match pipeline {
+            Pipeline::Arx(_) => Tolerance::DifferenceSe,
+            Pipeline::Ss(_) => Tolerance::BestSe,
+        }
+    }
+
+    /// The standard error of the tolerance for a candidate of standard error `se` against the
+    /// least error's `best_se`.
+    fn se(self, se: f64, best_se: f64) -> f64 {
+        match self {
+            Tolerance::BestSe => best_se,
+            Tolerance::DifferenceSe => se.hypot(best_se),
+        }
+    }
+}
+
+impl std::str::FromStr for Tolerance {
+    type Err = String;
+
+    /// `best-se` or `difference-se`.
+    fn from_str(text: &str) -> Result<Self, String> {
+        match text {
+            "best-se" => Ok(Tolerance::BestSe),
+            "difference-se" => Ok(Tolerance::DifferenceSe),
+            _ => Err(format!(
+                "expected `best-se` or `difference-se`, got `{text}`"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Tolerance {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Tolerance::BestSe => write!(f, "best-se"),
+            Tolerance::DifferenceSe => write!(f, "difference-se"),
+        }
+    }
 }
 
 /// The factor of the PWARX pipeline's default validation loss,
@@ -357,6 +426,7 @@ impl Default for StructureConfig {
             fit_every_s: false,
             validation_integer_time: VALIDATION_INTEGER_TIME,
             validation_loss: None,
+            tolerance: None,
         }
     }
 }
@@ -822,11 +892,12 @@ fn least_error(points: &[(Option<f64>, Option<f64>)]) -> Option<(usize, f64, f64
 }
 
 /// Whether the last `patience` values of `s` of `points` (`(error, se)` per `s` validated)
-/// neither changed the one-standard-error choice nor lowered the least error by more than
-/// `se_factor` of its standard error ([`EarlyStop::Settled`]).
+/// neither changed the one-standard-error choice (with `tolerance`) nor lowered the least
+/// error by more than `se_factor` of its standard error ([`EarlyStop::Settled`]).
 pub(crate) fn settled(
     points: &[(Option<f64>, Option<f64>)],
     se_factor: f64,
+    tolerance: Tolerance,
     patience: usize,
 ) -> bool {
     if patience == 0 || points.len() <= patience {
@@ -844,7 +915,7 @@ pub(crate) fn settled(
     };
     let best = |p: &[(Option<f64>, Option<f64>)]| least_error(p).map(|(_, e, se)| (e, se));
     let before = &points[..points.len() - patience];
-    let choice = |p| one_standard_error(&scores(p), se_factor).map(|c| c.0);
+    let choice = |p| one_standard_error(&scores(p), se_factor, tolerance).map(|c| c.0);
     match (choice(before), best(before), best(points)) {
         (Some(c0), Some(b0), Some(b1)) => {
             choice(points) == Some(c0) && b1.0 >= b0.0 - se_factor * b0.1
@@ -902,7 +973,12 @@ fn trial_losses(
 /// with that [`StructureConfig::validation_loss`] from the same fold predictions, among the
 /// `s` fitted or not tried on all the data (the validation's early stop aside, which read the
 /// path's own loss). `None` when no point has an error or a criterion.
-pub fn choose_modes(points: &[ModesPoint], loss: ValidationLoss, se_factor: f64) -> Option<usize> {
+pub fn choose_modes(
+    points: &[ModesPoint],
+    loss: ValidationLoss,
+    se_factor: f64,
+    tolerance: Tolerance,
+) -> Option<usize> {
     let one_mode = points.first().map_or(&[][..], |p| &p.trial_mean_errors[..]);
     let scores: Vec<Score> = points
         .iter()
@@ -917,7 +993,7 @@ pub fn choose_modes(points: &[ModesPoint], loss: ValidationLoss, se_factor: f64)
             }
         })
         .collect();
-    one_standard_error(&scores, se_factor).map(|(i, _)| points[i].modes)
+    one_standard_error(&scores, se_factor, tolerance).map(|(i, _)| points[i].modes)
 }
 
 /// Mean of per-trial errors and its standard error `sd / sqrt(n)`; `None` when an error is
@@ -950,8 +1026,12 @@ pub fn modes_path(
     let loss_kind = config
         .validation_loss
         .unwrap_or_else(|| ValidationLoss::default_for(pipeline));
+    let tolerance = config
+        .tolerance
+        .unwrap_or_else(|| Tolerance::default_for(pipeline));
     let config = &StructureConfig {
         validation_loss: Some(loss_kind),
+        tolerance: Some(tolerance),
         ..config.clone()
     };
     let var = output_variances(data);
@@ -1042,7 +1122,9 @@ pub fn modes_path(
             validated = s;
             let stop = match config.early_stop {
                 EarlyStop::TurnedUp => turned_up(&scores, config.se_factor, config.patience),
-                EarlyStop::Settled => settled(&scores, config.se_factor, config.patience),
+                EarlyStop::Settled => {
+                    settled(&scores, config.se_factor, tolerance, config.patience)
+                }
             };
             if stop && levelled(&sel_path, s, config.patience) {
                 break;
@@ -1066,11 +1148,12 @@ pub fn modes_path(
                 }
             })
             .collect();
-        let (i, rule) = one_standard_error(&scores, config.se_factor).ok_or_else(|| {
-            IdentError::Unidentifiable {
-                reason: "no s of the path gave a model with finite one-step predictions".into(),
-            }
-        })?;
+        let (i, rule) =
+            one_standard_error(&scores, config.se_factor, tolerance).ok_or_else(|| {
+                IdentError::Unidentifiable {
+                    reason: "no s of the path gave a model with finite one-step predictions".into(),
+                }
+            })?;
         fits.fit(i + 1);
         if fits.full[i].is_some() {
             break (i + 1, rule);
@@ -1306,19 +1389,26 @@ pub(crate) struct Score {
 }
 
 /// The index of the first candidate (the simplest first) whose held-out error is within
-/// `se_factor` standard errors of the least, among those fitted on all the data; when no
-/// candidate has a held-out error, the least criterion. `None` when neither exists.
-pub(crate) fn one_standard_error(scores: &[Score], se_factor: f64) -> Option<(usize, ChoiceRule)> {
+/// `se_factor` standard errors (of the kind `tolerance`) of the least, among those fitted on
+/// all the data; when no candidate has a held-out error, the least criterion. `None` when
+/// neither exists.
+pub(crate) fn one_standard_error(
+    scores: &[Score],
+    se_factor: f64,
+    tolerance: Tolerance,
+) -> Option<(usize, ChoiceRule)> {
     let best = scores
         .iter()
         .filter_map(|p| Some((p.error?, p.se?)))
         .min_by(|a, b| a.0.total_cmp(&b.0));
-    if let Some((err, se)) = best {
-        let limit = err + se_factor * se;
-        if let Some(i) = scores
-            .iter()
-            .position(|p| p.error.is_some_and(|e| e <= limit) && p.fitted)
-        {
+    if let Some((err, best_se)) = best {
+        let within = |p: &Score| match (p.error, p.se) {
+            (Some(e), Some(se)) => e <= err + se_factor * tolerance.se(se, best_se),
+            // An error without its standard error (not expected): the best point's.
+            (Some(e), None) => e <= err + se_factor * best_se,
+            _ => false,
+        };
+        if let Some(i) = scores.iter().position(|p| within(p) && p.fitted) {
             return Some((i, ChoiceRule::OneStandardError));
         }
     }
@@ -1584,15 +1674,30 @@ mod tests {
         let p = |e: f64| (Some(e), Some(0.1 * e));
         // Levelled off after s = 2: s = 3, 4 within a standard error of it, choice 2 throughout.
         let flat = [p(1.0), p(0.5), p(0.49), p(0.48)];
-        assert!(settled(&flat, 1.0, 2));
+        assert!(settled(&flat, 1.0, Tolerance::BestSe, 2));
         assert!(!turned_up(&flat, 1.0, 2));
         // s = 4 lowers the least error by more than its standard error: not settled.
-        assert!(!settled(&[p(1.0), p(0.5), p(0.49), p(0.3)], 1.0, 2));
+        assert!(!settled(
+            &[p(1.0), p(0.5), p(0.49), p(0.3)],
+            1.0,
+            Tolerance::BestSe,
+            2
+        ));
         // Still falling.
-        assert!(!settled(&[p(1.0), p(0.7), p(0.5), p(0.3)], 1.0, 2));
-        assert!(!settled(&flat, 1.0, 0));
-        assert!(!settled(&flat[..2], 1.0, 2));
+        assert!(!settled(
+            &[p(1.0), p(0.7), p(0.5), p(0.3)],
+            1.0,
+            Tolerance::BestSe,
+            2
+        ));
+        assert!(!settled(&flat, 1.0, Tolerance::BestSe, 0));
+        assert!(!settled(&flat[..2], 1.0, Tolerance::BestSe, 2));
         // Turned up is settled too.
-        assert!(settled(&[p(1.0), p(0.5), p(0.8), p(0.9)], 1.0, 2));
+        assert!(settled(
+            &[p(1.0), p(0.5), p(0.8), p(0.9)],
+            1.0,
+            Tolerance::BestSe,
+            2
+        ));
     }
 }

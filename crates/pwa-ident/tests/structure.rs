@@ -12,8 +12,8 @@ use pwa_ident::arx::ArxConfig;
 use pwa_ident::candidates::Sampling;
 use pwa_ident::ss::SsConfig;
 use pwa_ident::structure::{
-    ChoiceRule, ModesPath, ModesPoint, PWARX_CAP_FACTOR, Pipeline, StructureConfig, ValidationLoss,
-    choose_modes, modes_path, structure_arx_data, trial_loss,
+    ChoiceRule, ModesPath, ModesPoint, PWARX_CAP_FACTOR, Pipeline, StructureConfig, Tolerance,
+    ValidationLoss, choose_modes, modes_path, structure_arx_data, trial_loss,
 };
 
 fn fixture(dir: &str, name: &str, outputs: &[&str]) -> Dataset {
@@ -315,13 +315,26 @@ fn capped_loss_picks_the_true_s_where_the_mean_picks_too_many() {
         point(3, trials(1e-4, [0, 1, 1, 0, 0], 20.0)),
         point(4, trials(1.05e-4, [0, 1, 1, 0, 0], 2.0)),
     ];
-    assert_eq!(choose_modes(&points, ValidationLoss::Mean, 1.0), Some(4));
     assert_eq!(
-        choose_modes(&points, ValidationLoss::MedianCapped(20.0), 1.0),
+        choose_modes(&points, ValidationLoss::Mean, 1.0, Tolerance::BestSe),
+        Some(4)
+    );
+    assert_eq!(
+        choose_modes(
+            &points,
+            ValidationLoss::MedianCapped(20.0),
+            1.0,
+            Tolerance::BestSe
+        ),
         Some(3)
     );
     assert_eq!(
-        choose_modes(&points, ValidationLoss::OneModeCapped(1.0), 1.0),
+        choose_modes(
+            &points,
+            ValidationLoss::OneModeCapped(1.0),
+            1.0,
+            Tolerance::BestSe
+        ),
         Some(3)
     );
 }
@@ -335,10 +348,16 @@ fn capped_loss_on_the_three_mode_fixture() {
     let out = modes_path(&data, &arx(), &cfg).unwrap();
     let loss = ValidationLoss::MedianCapped(PWARX_CAP_FACTOR);
     assert_eq!(out.path.config.validation_loss, Some(loss));
+    // Likewise the tolerance of the rule: the difference's standard error.
+    assert_eq!(cfg.tolerance, None);
+    assert_eq!(out.path.config.tolerance, Some(Tolerance::DifferenceSe));
     check_path(&out.path, 3);
     assert_eq!(out.path.chosen, 3, "{:#?}", out.path.points);
     // The path's choice is the rule's on its own points' losses.
-    assert_eq!(choose_modes(&out.path.points, loss, 1.0), Some(3));
+    assert_eq!(
+        choose_modes(&out.path.points, loss, 1.0, Tolerance::DifferenceSe),
+        Some(3)
+    );
     for p in out
         .path
         .points
@@ -349,5 +368,69 @@ fn capped_loss_on_the_three_mode_fixture() {
         for (c, m) in p.trial_errors.iter().zip(&p.trial_mean_errors) {
             assert!(c.unwrap() <= m.unwrap() * (1.0 + 1e-12));
         }
+    }
+}
+
+/// One interval per trial: the trial's error is that interval's, under any loss.
+fn trial_point(s: usize, errors: [f64; 5]) -> ModesPoint {
+    point(s, errors.iter().map(|&e| vec![e]).collect())
+}
+
+/// A hand-made path (5 trials) with the true s = 3, as on set 3111 of `bench-structure`:
+/// s = 2 misses a region on every trial; at s = 3 one held-out trial (the last) carries
+/// boundary samples the fold's partition misplaced, at s = 4 that trial is predicted well and
+/// the others as at s = 3, with their own spread. By hand (errors in units of 1e-4): s = 3 mean
+/// 1.11, sd 0.2559, se 0.1145; s = 4 (the least) mean 0.99, sd 0.1517, se 0.0678. The best's
+/// standard error alone gives the limit 0.99 + 0.0678 = 1.0578 < 1.11: `BestSe` chooses 4.
+/// The difference's, `hypot(0.1145, 0.0678) = 0.1331`, gives 1.1231 >= 1.11: `DifferenceSe`
+/// chooses 3. The missing region of s = 2 (about 60) is outside both limits.
+#[test]
+fn the_difference_tolerance_keeps_a_smaller_s_carried_by_one_trial() {
+    let points = vec![
+        trial_point(1, [0.30, 0.31, 0.29, 0.30, 0.32]),
+        trial_point(2, [60e-4, 62e-4, 58e-4, 61e-4, 59e-4]),
+        trial_point(3, [1.0e-4, 1.1e-4, 0.9e-4, 1.0e-4, 1.55e-4]),
+        trial_point(4, [1.0e-4, 1.2e-4, 0.8e-4, 1.05e-4, 0.9e-4]),
+    ];
+    for loss in [ValidationLoss::Mean, ValidationLoss::MedianCapped(20.0)] {
+        assert_eq!(choose_modes(&points, loss, 1.0, Tolerance::BestSe), Some(4));
+        assert_eq!(
+            choose_modes(&points, loss, 1.0, Tolerance::DifferenceSe),
+            Some(3)
+        );
+    }
+    // With no standard error to add (se_factor 0) both are the least error.
+    for t in [Tolerance::BestSe, Tolerance::DifferenceSe] {
+        assert_eq!(choose_modes(&points, ValidationLoss::Mean, 0.0, t), Some(4));
+    }
+    assert_eq!("difference-se".parse(), Ok(Tolerance::DifferenceSe));
+    assert_eq!("best-se".parse(), Ok(Tolerance::BestSe));
+    assert!("one-se".parse::<Tolerance>().is_err());
+    assert_eq!(Tolerance::DifferenceSe.to_string(), "difference-se");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(32))]
+
+    /// On any path, the difference's standard error (never below the best's) chooses at most
+    /// the `s` of the best's alone, and both at most the `s` of the least error (computed here
+    /// by brute force).
+    #[test]
+    fn the_difference_tolerance_never_chooses_more_modes(
+        errs in prop::collection::vec(prop::array::uniform5(1e-5f64..1e-2), 2..7),
+    ) {
+        let points: Vec<ModesPoint> =
+            errs.iter().enumerate().map(|(i, e)| trial_point(i + 1, *e)).collect();
+        let mean = |e: &[f64; 5]| e.iter().sum::<f64>() / 5.0;
+        let least = errs
+            .iter()
+            .enumerate()
+            .min_by(|a, b| mean(a.1).total_cmp(&mean(b.1)))
+            .map(|(i, _)| i + 1)
+            .unwrap();
+        let old = choose_modes(&points, ValidationLoss::Mean, 1.0, Tolerance::BestSe).unwrap();
+        let new =
+            choose_modes(&points, ValidationLoss::Mean, 1.0, Tolerance::DifferenceSe).unwrap();
+        prop_assert!(new <= old && old <= least, "{new} {old} {least}");
     }
 }
