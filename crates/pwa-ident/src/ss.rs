@@ -14,7 +14,9 @@
 //!    Cost: `O(N T w (n^2 + n p + q n + q p))`, in parallel (rayon), bit-for-bit
 //!    deterministic.
 //! 3. **Selection** of at most s candidates through [`pwa_select`] (dense matrix, or
-//!    matrix-free through the same loss rows when `N T` is large).
+//!    matrix-free through the same loss rows when `N T` is large), on the loss bounded by
+//!    [`SsConfig::selection_loss_bound`] so that observations no mode explains (a switch
+//!    inside the loss window) do not decide which modes are selected.
 //! 4. **Common state basis** for the selected modes: output coordinates when q >= n,
 //!    otherwise alignment on the states at the switches (see `docs/subspace.md`).
 //! 5. **Refit** of every mode by trimmed, iterated least squares (observations whose residual
@@ -68,6 +70,15 @@ pub struct SsConfig {
     pub modes: usize,
     /// Outlier cost rho of the selection, in units of the normalized loss (default `None`).
     pub outlier_cost: Option<f64>,
+    /// Bound of the loss the selection (eq. 8) minimizes, in units of the noise level `m`
+    /// (the typical loss of a well-fitting candidate, see [`noise_level`]): the selection sees
+    /// `c L / (L + c)` with `c = selection_loss_bound * m`, which keeps the order of the
+    /// candidates at every observation (so eq. 9 is unchanged) but lets no observation
+    /// contribute more than `c` (default `Some(10)`; `None`: the raw loss). Observations that
+    /// no mode explains (a switch of the feedthrough D or a reset inside the loss window)
+    /// otherwise dominate the sum, and a mode spent on them lowers it more than separating two
+    /// modes of similar dynamics; see `docs/subspace.md`, "Bounded selection loss".
+    pub selection_loss_bound: Option<f64>,
     /// Domain of the partition: `[x; u]` (default, eq. 2) or `x` only.
     pub partition_domain: PartitionDomain,
     /// Divide each output's residual by that output's standard deviation over the dataset
@@ -141,6 +152,7 @@ impl Default for SsConfig {
             window: None,
             modes: 2,
             outlier_cost: None,
+            selection_loss_bound: Some(10.0),
             integer_time_limit: SelectConfig::default().integer_time_limit,
             max_nodes: SelectConfig::default().max_nodes,
             partition_domain: PartitionDomain::StateInput,
@@ -241,6 +253,14 @@ impl SsConfig {
         if self.dense_loss_limit == 0 {
             return bad("dense_loss_limit", "must be at least 1".into());
         }
+        if let Some(b) = self.selection_loss_bound
+            && !(b.is_finite() && b > 0.0)
+        {
+            return bad(
+                "selection_loss_bound",
+                format!("must be finite and > 0, got {b}"),
+            );
+        }
         if !(self.trim_factor.is_finite() && self.trim_factor > 1.0) {
             return bad(
                 "trim_factor",
@@ -329,8 +349,12 @@ pub struct SsReport {
     pub observations: Vec<(usize, usize)>,
     /// Output window w of the state estimate.
     pub window: usize,
-    /// Per observation: the loss of its eq.-9 candidate (the outlier cost for outliers).
+    /// Per observation: the (raw) loss of its eq.-9 candidate (the outlier cost for outliers).
     pub assignment_loss: Vec<f64>,
+    /// The bound c of the loss the selection minimized (`c L / (L + c)`; None: raw losses;
+    /// see [`SsConfig::selection_loss_bound`]). The selection's objective and the outlier cost
+    /// are in units of that bounded loss.
+    pub selection_loss_bound: Option<f64>,
     /// The selection (selected candidate rows, assignment, certificate).
     pub selection: Selection,
     /// Segment (trial, start) of each selected candidate, in mode order.
@@ -379,6 +403,8 @@ pub struct SsLoss<'a> {
     trials: Vec<(ArrayView2<'a, f64>, ArrayView2<'a, f64>)>,
     observations: Vec<(usize, usize)>,
     observers: Vec<WindowObserver>,
+    /// `Some(c)`: rows are bounded, `c L / (L + c)` (see [`SsConfig::selection_loss_bound`]).
+    bound: Option<f64>,
 }
 
 /// The observer (window least-squares state estimate, pwa-core's) of a subspace fit.
@@ -423,7 +449,32 @@ impl<'a> SsLoss<'a> {
             trials,
             observations,
             observers,
+            bound: None,
         })
+    }
+
+    /// The same losses bounded by `c` (`c L / (L + c)`, see
+    /// [`SsConfig::selection_loss_bound`]); `None`: raw.
+    pub fn with_bound(mut self, c: Option<f64>) -> Self {
+        self.bound = c;
+        self
+    }
+
+    /// The noise level of [`SsConfig::selection_loss_bound`] computed row by row (for the
+    /// matrix-free path; one pass over the raw losses), as [`noise_level`].
+    pub fn noise_level(&self, modes: usize) -> f64 {
+        let t = self.observations.len();
+        let levels = (0..self.observers.len())
+            .into_par_iter()
+            .map_init(
+                || vec![0.0; t],
+                |row, k| {
+                    self.fill_row_raw(k, row);
+                    row_level(row, modes)
+                },
+            )
+            .collect();
+        low_quantile(levels)
     }
 
     /// Observations (trial, time), the columns of the loss matrix.
@@ -431,8 +482,17 @@ impl<'a> SsLoss<'a> {
         &self.observations
     }
 
-    /// Fills one row (candidate k) of the loss matrix.
+    /// Fills one row (candidate k) of the loss matrix (bounded if [`Self::with_bound`] set a
+    /// bound).
     pub fn fill_row(&self, k: usize, out: &mut [f64]) {
+        self.fill_row_raw(k, out);
+        if let Some(c) = self.bound {
+            out.iter_mut().for_each(|v| *v = bounded(*v, c));
+        }
+    }
+
+    /// Fills one row (candidate k) of the raw (unbounded) loss matrix.
+    pub fn fill_row_raw(&self, k: usize, out: &mut [f64]) {
         let ob = &self.observers[k];
         let mut scratch = vec![0.0; ob.scratch_len()];
         for (o, &(tr, t)) in out.iter_mut().zip(&self.observations) {
@@ -468,6 +528,65 @@ impl LossOracle for SsLoss<'_> {
             .zip(candidates.into_par_iter())
             .for_each(|(row, k)| self.fill_row(k, row));
     }
+}
+
+/// `c L / (L + c)`: increasing in L, about L for L << c, below c (NaN and infinity map to c).
+fn bounded(l: f64, c: f64) -> f64 {
+    if l.is_nan() || l == f64::INFINITY {
+        c
+    } else {
+        c * l / (l + c)
+    }
+}
+
+/// A candidate's typical loss on the observations it explains: its loss at the fraction
+/// `1 / (2 s)` of the observations (a candidate that describes one of s modes explains about
+/// `1 / s` of them at the noise level, and the better half of those lies below this).
+/// Reorders `row`.
+fn row_level(row: &mut [f64], modes: usize) -> f64 {
+    if row.is_empty() {
+        return f64::NAN;
+    }
+    let k = (row.len() / (2 * modes.max(1))).min(row.len() - 1);
+    *row.select_nth_unstable_by(k, f64::total_cmp).1
+}
+
+/// The 1 % quantile of the finite values (0 when there are none): the level of the best
+/// candidates, robust to a few that overfit.
+fn low_quantile(mut v: Vec<f64>) -> f64 {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return 0.0;
+    }
+    let k = v.len() / 100;
+    *v.select_nth_unstable_by(k, f64::total_cmp).1
+}
+
+/// The noise level of [`SsConfig::selection_loss_bound`] on a dense raw loss matrix (N
+/// candidates x T observations) for s modes: the 1 % quantile over the candidates of each
+/// candidate's loss at the fraction `1 / (2 s)` of the observations, i.e. the typical loss of
+/// a well-fitting candidate on the observations it explains. (The smallest loss of any
+/// candidate at each observation is no measure of it: among thousands of candidates one nearly
+/// always matches the noise of that observation, 1000 times below the noise level on the
+/// benchmark sets.)
+pub fn noise_level(matrix: ArrayView2<'_, f64>, modes: usize) -> f64 {
+    let levels = (0..matrix.nrows())
+        .into_par_iter()
+        .map(|k| row_level(&mut matrix.row(k).to_vec(), modes))
+        .collect();
+    low_quantile(levels)
+}
+
+/// Bounds a dense loss matrix in place as the selection sees it (see
+/// [`SsConfig::selection_loss_bound`]); returns the bound c (None: left raw, or a noise level
+/// of 0).
+pub fn bound_losses(matrix: &mut Array2<f64>, bound: Option<f64>, modes: usize) -> Option<f64> {
+    let c = bound? * noise_level(matrix.view(), modes);
+    if !(c.is_finite() && c > 0.0) {
+        return None;
+    }
+    matrix.mapv_inplace(|v| bounded(v, c));
+    Some(c)
 }
 
 /// Identifies candidates on all segments of length K (every `stride` samples) of all trials.
@@ -650,7 +769,7 @@ pub fn identify_ss(
         vec![1.0; q]
     };
     let fits: Vec<SubspaceFit> = cands.iter().map(|c| c.fit.clone()).collect();
-    let loss = SsLoss::new(data, &fits, window, &weights)?;
+    let mut loss = SsLoss::new(data, &fits, window, &weights)?;
     let n_obs = loss.observations().len();
     if n_obs == 0 {
         return Err(IdentError::InvalidSetting {
@@ -660,19 +779,25 @@ pub fn identify_ss(
     }
     let sel_cfg = config.select_config();
     let matrix_free = cands.len().saturating_mul(n_obs) > config.dense_loss_limit;
-    let selection = if matrix_free {
+    let (selection, loss_bound) = if matrix_free {
+        let c = config
+            .selection_loss_bound
+            .map(|b| b * loss.noise_level(config.modes))
+            .filter(|c| c.is_finite() && *c > 0.0);
+        loss.bound = c;
         seconds[1] = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let sel = pwa_select::select_matrix_free(&loss, &sel_cfg)?;
         seconds[2] = t1.elapsed().as_secs_f64();
-        sel
+        (sel, c)
     } else {
-        let lm = loss.matrix();
+        let mut lm = loss.matrix();
+        let c = bound_losses(&mut lm, config.selection_loss_bound, config.modes);
         seconds[1] = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let sel = pwa_select::select(lm.view(), &sel_cfg)?;
         seconds[2] = t1.elapsed().as_secs_f64();
-        sel
+        (sel, c)
     };
 
     // 3. Common basis.
@@ -880,7 +1005,7 @@ pub fn identify_ss(
     {
         let mut row = vec![0.0; n_obs];
         for (i, &k) in selection.selected.iter().enumerate() {
-            loss.fill_row(k, &mut row);
+            loss.fill_row_raw(k, &mut row);
             for o in 0..n_obs {
                 if selection.assignment[o] == Some(i) {
                     assignment_loss[o] = row[o];
@@ -890,6 +1015,7 @@ pub fn identify_ss(
     }
     let report = SsReport {
         assignment_loss,
+        selection_loss_bound: loss_bound,
         n_candidates: cands.len(),
         skipped_segments: skipped,
         first_skip_reason: first_skip,

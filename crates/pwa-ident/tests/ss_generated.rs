@@ -41,7 +41,8 @@ fn scores(set: &SsDataSet, config: &SsConfig) -> (f64, f64, pwa_ident::ss::SsRep
 
 /// With the state scaled by 0.6 at every switch, the steps whose interval holds a switch follow
 /// neither mode. The trimmed, iterated refit recovers both modes' eigenvalues to 2 %; plain
-/// least squares on every assigned observation (the refit of earlier versions) does not.
+/// least squares on every assigned observation after the raw-loss selection (the pipeline of
+/// earlier versions) does not.
 #[test]
 fn trimmed_refit_is_not_biased_by_resets() {
     for seed in [0u64, 3] {
@@ -65,10 +66,14 @@ fn trimmed_refit_is_not_biased_by_resets() {
             "seed {seed}: trimmed refit eigenvalue error {eig}"
         );
         assert!(report.kept.iter().any(|k| !k), "the resets are trimmed");
+        // The pipeline of earlier versions: plain least squares after the selection on the raw
+        // loss (the bounded selection loss alone brings seed 0 to 1.2 %: the selected
+        // candidates are no longer pulled by the reset steps).
         let plain = SsConfig {
             refit_samples: RefitSamples::All,
             reassign: false,
             refit_iterations: 1,
+            selection_loss_bound: None,
             ..config
         };
         let (eig_plain, _, _) = scores(&set, &plain);
@@ -125,4 +130,84 @@ fn single_output_system_is_identified_and_certified() {
         mis <= 0.08 && mis <= true_mis + 0.04,
         "test misclassification {mis} (true partition {true_mis})"
     );
+}
+
+/// Three modes measured in full, D differing by mode: the observation whose loss window holds a
+/// switch (the prediction of y(t + 1) needs the next mode's D) is explained by no mode, and
+/// with the raw squared loss these 6 % of the observations made most of the selection's
+/// objective. On this system (two modes whose dynamics differ by about twice the noise level)
+/// the selection then spent its third mode on them and merged the two similar modes: a true
+/// mode had no learned mode, the eigenvalues of the merged one were 19 % off and the partition
+/// misclassified 26 % of its own training states. The bounded selection loss (the default)
+/// keeps the three modes apart.
+#[test]
+fn bounded_selection_loss_keeps_similar_modes_apart() {
+    let spec = SsSpec {
+        modes: 3,
+        trials: 6,
+        samples: 200,
+        ..SsSpec::default()
+    };
+    let set = ss_data(&spec, 2).unwrap();
+    // No branch-and-bound: the LP's rounding, the same on every machine.
+    let config = SsConfig {
+        modes: 3,
+        integer_time_limit: 0.0,
+        ..SsConfig::default()
+    };
+    let (eig, _, report) = scores(&set, &config);
+    assert!(report.selection_loss_bound.is_some());
+    assert!(eig < 0.03, "eigenvalue error {eig}");
+    let pmis = report.partition_misclassification.unwrap();
+    assert!(pmis < 0.06, "partition misclassification {pmis}");
+
+    // The raw loss (the selection of earlier versions) loses a mode.
+    let raw = SsConfig {
+        selection_loss_bound: None,
+        ..config
+    };
+    let (eig_raw, _, report_raw) = scores(&set, &raw);
+    let pmis_raw = report_raw.partition_misclassification.unwrap();
+    assert!(
+        eig_raw > 0.1 && pmis_raw > 0.15,
+        "raw loss: eigenvalue error {eig_raw}, partition misclassification {pmis_raw}"
+    );
+}
+
+/// The bounded loss keeps every observation's best candidate, is below its bound and about the
+/// raw loss well below it; the noise level is the level of the well-fitting candidates.
+#[test]
+fn bounded_losses_keep_the_argmin_and_the_bound() {
+    use ndarray::Array2;
+    use pwa_ident::ss::{bound_losses, noise_level};
+    // 200 candidates x 60 observations: candidate k fits observations t = k mod 3 (mod 3) at
+    // loss 0.01 (one mode of three), the others at 1 + (k + t) / 100; one observation is
+    // explained by nobody (loss 1000).
+    let raw = Array2::from_shape_fn((200, 60), |(k, t)| {
+        if t == 59 {
+            1000.0
+        } else if k % 3 == t % 3 {
+            0.01 + 1e-5 * k as f64
+        } else {
+            1.0 + (k + t) as f64 / 100.0
+        }
+    });
+    // Each row: 20 of its 60 entries are ~0.01, so its 1/6 quantile (s = 3) is ~0.01.
+    let m = noise_level(raw.view(), 3);
+    assert!((0.01..0.0101).contains(&m), "noise level {m}");
+    let mut b = raw.clone();
+    let c = bound_losses(&mut b, Some(10.0), 3).unwrap();
+    assert!((c - 10.0 * m).abs() < 1e-12);
+    for t in 0..60 {
+        let argmin = |a: &Array2<f64>| {
+            (0..200)
+                .min_by(|&i, &j| a[[i, t]].total_cmp(&a[[j, t]]))
+                .unwrap()
+        };
+        assert_eq!(argmin(&raw), argmin(&b));
+    }
+    assert!(b.iter().all(|v| *v < c));
+    let small = b[[0, 0]];
+    assert!((small - raw[[0, 0]]).abs() < 0.1 * raw[[0, 0]]);
+    assert!(bound_losses(&mut raw.clone(), None, 3).is_none());
 }
