@@ -104,6 +104,99 @@ fn gains(
     v: &[f64],
     out: &mut [f64],
 ) {
+    if ys.len() == 1 {
+        // One output and few regressors (the usual PWARX case): the fused kernel.
+        let sq = |e: f64| e * e;
+        let any = |e: f64| kind.of_component(e);
+        let y = &ys[0];
+        let squared = kind == LossKind::Squared;
+        match cols.len() {
+            1 if squared => return gains_fused::<1>(thetas, cols, y, sq, v, out),
+            2 if squared => return gains_fused::<2>(thetas, cols, y, sq, v, out),
+            3 if squared => return gains_fused::<3>(thetas, cols, y, sq, v, out),
+            4 if squared => return gains_fused::<4>(thetas, cols, y, sq, v, out),
+            1 => return gains_fused::<1>(thetas, cols, y, any, v, out),
+            2 => return gains_fused::<2>(thetas, cols, y, any, v, out),
+            3 => return gains_fused::<3>(thetas, cols, y, any, v, out),
+            4 => return gains_fused::<4>(thetas, cols, y, any, v, out),
+            _ => {}
+        }
+    }
+    gains_general(thetas, cols, ys, kind, v, out);
+}
+
+/// [`gains`] for one output and `M` regressors, with the same arithmetic in the same order
+/// (so bit for bit the same sums): per observation the prediction `theta_M + sum_i theta_i
+/// x_i` (in the order of `i`), the loss `0 + loss(y - prediction)`, and `max(0, v_t - loss)`
+/// added to accumulator `t mod 8`; but each observation's loss is formed in registers, eight
+/// observations at a time, instead of in passes over a block's buffers (`M` a constant, so
+/// the loop over the regressors is unrolled and the eight observations vectorize).
+fn gains_fused<const M: usize>(
+    thetas: &[ArrayView2<f64>],
+    cols: &[Vec<f64>],
+    y: &[f64],
+    loss: impl Fn(f64) -> f64,
+    v: &[f64],
+    out: &mut [f64],
+) {
+    let t = v.len();
+    let cols: [&[f64]; M] = std::array::from_fn(|i| &cols[i][..t]);
+    let y = &y[..t];
+    let coefs: Vec<([f64; M], f64)> = thetas
+        .iter()
+        .map(|th| (std::array::from_fn(|i| th[[i, 0]]), th[[M, 0]]))
+        .collect();
+    let mut accs = vec![[0.0f64; 8]; thetas.len()];
+    let mut t0 = 0;
+    while t0 < t {
+        let len = BLOCK.min(t - t0);
+        let full = len - len % 8;
+        for ((c, icpt), acc) in coefs.iter().zip(accs.iter_mut()) {
+            let mut b = t0;
+            while b < t0 + full {
+                let x: [&[f64; 8]; M] =
+                    std::array::from_fn(|r| cols[r][b..b + 8].try_into().expect("8 values"));
+                let y8: &[f64; 8] = y[b..b + 8].try_into().expect("8 values");
+                let v8: &[f64; 8] = v[b..b + 8].try_into().expect("8 values");
+                let mut p = [*icpt; 8];
+                for r in 0..M {
+                    for i in 0..8 {
+                        p[i] += c[r] * x[r][i];
+                    }
+                }
+                for i in 0..8 {
+                    let d = v8[i] - (0.0 + loss(y8[i] - p[i]));
+                    acc[i] += if d > 0.0 { d } else { 0.0 };
+                }
+                b += 8;
+            }
+            for (i, tt) in (t0 + full..t0 + len).enumerate() {
+                let mut p = *icpt;
+                for r in 0..M {
+                    p += c[r] * cols[r][tt];
+                }
+                let l = 0.0 + loss(y[tt] - p);
+                let d = v[tt] - l;
+                acc[i] += if d > 0.0 { d } else { 0.0 };
+            }
+        }
+        t0 += len;
+    }
+    for (o, acc) in out.iter_mut().zip(&accs) {
+        *o = acc.iter().sum();
+    }
+}
+
+/// [`gains`] for any number of outputs and regressors: per block, the predictions and losses
+/// in passes over buffers.
+fn gains_general(
+    thetas: &[ArrayView2<f64>],
+    cols: &[Vec<f64>],
+    ys: &[Vec<f64>],
+    kind: LossKind,
+    v: &[f64],
+    out: &mut [f64],
+) {
     let m = cols.len();
     let t = v.len();
     let mut pred = [0.0f64; BLOCK];
@@ -327,8 +420,9 @@ mod tests {
         #![proptest_config(ProptestConfig::with_cases(12))]
 
         /// The tiled kernel gives, for every candidate of a tile, exactly (bit for bit) what
-        /// it gives for that candidate alone, and that is `sum_t max(0, v_t - L_kt)` with the
-        /// losses of `observation_loss` (summed here naively, so up to rounding).
+        /// it gives for that candidate alone and what the general kernel gives (where the
+        /// fused one is used), and that is `sum_t max(0, v_t - L_kt)` with the losses of
+        /// `observation_loss` (summed here naively, so up to rounding).
         #[test]
         fn gains_of_a_tile_are_each_candidates_gain(
             t in 1usize..700,
@@ -356,6 +450,13 @@ mod tests {
                 (0..k).map(|i| thetas.index_axis(Axis(0), i)).collect();
             let mut tiled = vec![0.0; k];
             gains(&views, &cols, &ys, kind, &v, &mut tiled);
+            // The fused kernel (one output, up to 4 regressors) and the general one agree bit
+            // for bit.
+            let mut general = vec![0.0; k];
+            gains_general(&views, &cols, &ys, kind, &v, &mut general);
+            for i in 0..k {
+                prop_assert_eq!(tiled[i].to_bits(), general[i].to_bits(), "candidate {}", i);
+            }
             let mut rows = Array2::zeros((k, t));
             loss_matrix_into(thetas.view(), regressors.view(), targets.view(), kind, rows.view_mut());
             for i in 0..k {
