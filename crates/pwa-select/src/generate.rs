@@ -15,7 +15,7 @@
 use ndarray::{Array2, ArrayView2};
 
 use crate::colgen::rel;
-use crate::solve::solve_with_dual_warm;
+use crate::solve::{solve_with_dual_hook, solve_with_dual_warm};
 use crate::source::{self, Source};
 use crate::{SelectConfig, SelectError, SelectStatus, Selection};
 
@@ -76,9 +76,10 @@ pub struct GeneratedSelection {
 /// returned are ignored, and fewer than `count * T` values end the generation.
 ///
 /// Each LP after the first is warm-started from the previous selection. While candidates
-/// enter, the LPs are solved without the branch-and-bound; once none enters, the
-/// branch-and-bound runs (if the LP bound does not prove the integer solution already, and
-/// `integer_time_limit > 0`) and the generator is asked once more under its duals. When the
+/// enter, the LPs are solved without the branch-and-bound (the generator is asked between
+/// each LP and its search); once none enters, the branch-and-bound runs on that same LP (if
+/// its bound does not prove the integer solution already, and `integer_time_limit > 0`; the
+/// LP is not solved again for it) and the generator is asked once more under its duals. When the
 /// generator certifies the omitted candidates, `integer_bound` is also lowered, if needed, to
 /// `q + lam - g_max` (the Lagrangian bound of the LP with any one omitted candidate forced
 /// in, `g_max` the generator's bound on their gains), so that it bounds every integer solution
@@ -95,53 +96,63 @@ pub fn select_with_generator(
     config.validate()?;
     let (n0, t) = initial.dim();
     let mut all: Vec<f64> = initial.iter().copied().collect();
-    let mut lp_only = config.clone();
-    lp_only.integer_time_limit = 0.0;
-    let mut rounds = 0;
-    let mut buf = Vec::new();
+    let mut ask = Asker {
+        generator,
+        buf: Vec::new(),
+        rounds: 0,
+        max_rounds,
+        per_round,
+        config,
+    };
     let mut warm: Vec<usize> = Vec::new();
-    // Once no candidate enters the LP: the branch-and-bound's turn (asked once).
+    // Once no candidate enters the LP and the branch-and-bound has run: each LP is solved with
+    // the search, and the generator asked after it.
     let mut integer_phase = false;
     let (selection, v) = loop {
         let n = all.len() / t.max(1);
         let view = ArrayView2::from_shape((n, t), &all).expect("rows of length T");
-        let phase_cfg = if integer_phase { config } else { &lp_only };
-        let (sel, v) = solve_with_dual_warm(Source::Dense(view), phase_cfg, &warm)?;
-        // The branch-and-bound would not run on this LP (proved by its bound, or turned off):
-        // the LP-only solve is the final one.
-        let final_now = integer_phase
-            || sel.status == SelectStatus::Optimal
-            || config.integer_time_limit == 0.0;
-        // The rows of the candidates that enter this round, if any.
-        let entered = if rounds >= max_rounds || per_round == 0 {
-            None
-        } else {
-            let (threshold, served, _) = pricing(view, &sel, &v, config);
-            buf.clear();
-            rounds += 1;
-            let request = GenerationRequest {
-                duals: &v,
-                threshold,
-                served_cost: &served,
-                max_new: per_round,
+        if integer_phase {
+            let (sel, v) = solve_with_dual_warm(Source::Dense(view), config, &warm)?;
+            match ask.ask(view, &sel.selected, &v) {
+                Some(len) => all.extend_from_slice(&ask.buf[..len]),
+                None => break (sel, v),
+            }
+            warm.clone_from(&sel.selected);
+            continue;
+        }
+        // The generator is asked between the LP and the branch-and-bound: while candidates
+        // enter, the solve stops there (as with `integer_time_limit = 0`); once none does, the
+        // search (if the LP bound does not prove the integer solution) runs on the same LP.
+        let mut entered = None;
+        let mut searched = false;
+        let (sel, v) = {
+            let mut hook = |selected: &[usize], v: &[f64], search: bool| {
+                entered = ask.ask(view, selected, v);
+                searched = search && entered.is_none();
+                entered.is_some()
             };
-            let added = generator.generate(&request, &mut buf).min(per_round);
-            // (A count the buffer cannot hold, overflowing or not, ends the generation.)
-            added
-                .checked_mul(t)
-                .filter(|&l| added > 0 && l <= buf.len())
+            solve_with_dual_hook(Source::Dense(view), config, &warm, Some(&mut hook))?
         };
         match entered {
-            Some(len) => all.extend_from_slice(&buf[..len]),
-            None if final_now => break (sel, v),
-            None => integer_phase = true,
+            Some(len) => all.extend_from_slice(&ask.buf[..len]),
+            None if !searched => break (sel, v),
+            None => {
+                // After the search, the generator is asked once more under the same duals.
+                integer_phase = true;
+                match ask.ask(view, &sel.selected, &v) {
+                    Some(len) => all.extend_from_slice(&ask.buf[..len]),
+                    None => break (sel, v),
+                }
+            }
         }
         warm.clone_from(&sel.selected);
     };
+    let rounds = ask.rounds;
+    let generator = ask.generator;
     let n = all.len() / t.max(1);
     let view = ArrayView2::from_shape((n, t), &all).expect("rows of length T");
     let mut selection = selection;
-    let (threshold, _, q) = pricing(view, &selection, &v, config);
+    let (threshold, _, q) = pricing(view, &selection.selected, &v, config);
     // The reported bound must be the one of `v` (not, e.g., the trivial bound of the
     // candidates present), and no omitted candidate may enter the top `s` under `v`.
     let omitted = generator.omitted_gain_bound(&v);
@@ -183,11 +194,52 @@ pub fn select_with_generator(
     })
 }
 
+/// The generator and what asking it needs.
+struct Asker<'g, 'c> {
+    generator: &'g mut dyn CandidateGenerator,
+    /// The rows of the last call.
+    buf: Vec<f64>,
+    /// Calls so far.
+    rounds: usize,
+    max_rounds: usize,
+    per_round: usize,
+    config: &'c SelectConfig,
+}
+
+impl Asker<'_, '_> {
+    /// Asks the generator for candidates entering the LP over `loss` under the duals `v` (the
+    /// integer solution `selected`): the length of the rows it appended to `buf`, or `None` if
+    /// none (or no call is left).
+    fn ask(&mut self, loss: ArrayView2<'_, f64>, selected: &[usize], v: &[f64]) -> Option<usize> {
+        if self.rounds >= self.max_rounds || self.per_round == 0 {
+            return None;
+        }
+        let t = loss.ncols();
+        let (threshold, served, _) = pricing(loss, selected, v, self.config);
+        self.buf.clear();
+        self.rounds += 1;
+        let request = GenerationRequest {
+            duals: v,
+            threshold,
+            served_cost: &served,
+            max_new: self.per_round,
+        };
+        let added = self
+            .generator
+            .generate(&request, &mut self.buf)
+            .min(self.per_round);
+        // (A count the buffer cannot hold, overflowing or not, ends the generation.)
+        added
+            .checked_mul(t)
+            .filter(|&l| added > 0 && l <= self.buf.len())
+    }
+}
+
 /// The entering threshold (the `s`-th largest gain under `v`, 0 if fewer candidates), every
 /// observation's cost under the selection, and the bound of `v`.
 fn pricing(
     loss: ArrayView2<'_, f64>,
-    sel: &Selection,
+    selected: &[usize],
     v: &[f64],
     cfg: &SelectConfig,
 ) -> (f64, Vec<f64>, f64) {
@@ -206,12 +258,7 @@ fn pricing(
     let threshold = g.get(cfg.modes - 1).copied().unwrap_or(0.0).max(0.0);
     let rho = cfg.outlier_cost.unwrap_or(f64::INFINITY);
     let served = (0..loss.ncols())
-        .map(|j| {
-            sel.selected
-                .iter()
-                .map(|&k| loss[(k, j)])
-                .fold(rho, f64::min)
-        })
+        .map(|j| selected.iter().map(|&k| loss[(k, j)]).fold(rho, f64::min))
         .collect();
     (threshold, served, q)
 }

@@ -132,6 +132,26 @@ pub(crate) fn solve_with_dual_warm(
     cfg: &SelectConfig,
     warm: &[usize],
 ) -> Result<(Selection, Vec<f64>), SelectError> {
+    solve_with_dual_hook(src, cfg, warm, None)
+}
+
+/// Called once the LP is solved and the integer solution rounded, before the branch-and-bound,
+/// with the integer solution's candidates, the LP's dual point (capped at `rho`, in the
+/// caller's scale) and whether the search would run (the LP bound does not prove the integer
+/// solution and `integer_time_limit > 0`); returning `true` stops there: the answer is then
+/// what the same solve with `integer_time_limit = 0` gives (no branch-and-bound).
+pub(crate) type BeforeSearch<'h> = &'h mut dyn FnMut(&[usize], &[f64], bool) -> bool;
+
+/// [`solve_with_dual_warm`] with `hook` asked before the branch-and-bound (see
+/// [`BeforeSearch`]): the candidate generation of `generate.rs` decides there whether the LP
+/// is final, so that a final LP whose bound does not prove the integer solution is not solved
+/// twice (once without, once with the search).
+pub(crate) fn solve_with_dual_hook(
+    src: Source<'_>,
+    cfg: &SelectConfig,
+    warm: &[usize],
+    hook: Option<BeforeSearch<'_>>,
+) -> Result<(Selection, Vec<f64>), SelectError> {
     let start = Instant::now();
     cfg.validate()?;
     let (n, t) = (src.n(), src.t());
@@ -149,7 +169,7 @@ pub(crate) fn solve_with_dual_warm(
     let m = scan(&src, &mut passes)?.max(cfg.outlier_cost.unwrap_or(0.0));
     let factor = scale_factor(m);
     if factor == 1.0 {
-        return solve_scaled(src, cfg, start, passes, warm);
+        return solve_scaled(src, cfg, start, passes, warm, hook);
     }
     let scaled = Scaled { inner: src, factor };
     let orig_rho = cfg.outlier_cost;
@@ -158,13 +178,23 @@ pub(crate) fn solve_with_dual_warm(
     cfg.outlier_cost = cfg
         .outlier_cost
         .map(|r| (r * factor).max(f64::from_bits(1)));
-    let (mut sel, mut v) = solve_scaled(Source::Oracle(&scaled), &cfg, start, 0, warm)?;
+    // The hook sees the duals in the caller's scale.
+    let back = 1.0 / factor;
+    let mut unscaled = hook.map(|h| {
+        move |sel: &[usize], v: &[f64], search: bool| {
+            let v: Vec<f64> = v.iter().map(|x| x * back).collect();
+            h(sel, &v, search)
+        }
+    });
+    let hook = unscaled
+        .as_mut()
+        .map(|h| h as &mut dyn FnMut(&[usize], &[f64], bool) -> bool);
+    let (mut sel, mut v) = solve_scaled(Source::Oracle(&scaled), &cfg, start, 0, warm, hook)?;
     // Back to the caller's scale. The scaling is exact, except that scaling down rounds each
     // loss (and rho) by at most `delta` (half the smallest subnormal, in the caller's units)
     // where it underflows; every observation's LP cost moves by at most `delta` with them. The
     // assignment and the integer cost are recomputed on the caller's losses (ties created by
     // underflow must not decide eq. 9); a cost beyond f64::MAX is +inf.
-    let back = 1.0 / factor;
     let delta = if factor < 1.0 {
         t as f64 * (f64::from_bits(1) * 0.5 * back)
     } else {
@@ -207,6 +237,7 @@ fn solve_scaled(
     start: Instant,
     mut passes: usize,
     warm: &[usize],
+    mut hook: Option<BeforeSearch<'_>>,
 ) -> Result<(Selection, Vec<f64>), SelectError> {
     let (n, t) = (src.n(), src.t());
     let (s, rho, tol) = (cfg.modes, cfg.outlier_cost, cfg.gap_tolerance);
@@ -229,6 +260,10 @@ fn solve_scaled(
         let mut scratch = Vec::new();
         let bound = source::dual_bound(&src, &mut v, rho, s, &mut g, &mut scratch);
         passes += 1;
+        if let Some(h) = hook.as_mut() {
+            // (No search follows either way.)
+            h(&st.selected, &v, false);
+        }
         let lp = (f64::INFINITY, bound);
         let integer = Integer {
             bound,
@@ -357,7 +392,9 @@ fn solve_scaled(
         nodes: 0,
         stop: None,
     };
-    if rel(st.cost - lp_best.1, st.cost) > tol && cfg.integer_time_limit > 0.0 {
+    let search = rel(st.cost - lp_best.1, st.cost) > tol && cfg.integer_time_limit > 0.0;
+    let stop = hook.is_some_and(|h| h(&st.selected, &dual, search));
+    if search && !stop {
         let out = branch::search(&src, cfg, root, lp_best.1, st, &mut count, &mut passes)?;
         st = out.st;
         integer = Integer {

@@ -620,6 +620,77 @@ proptest! {
     }
 }
 
+/// With candidates generated on demand and a fractional LP, the branch-and-bound runs on the
+/// final LP (the one under whose duals nothing enters) and its answer holds over every row:
+/// on small {0, 1, 4} and line-distance instances the integer bound never exceeds the
+/// brute-force optimum over all rows, the integer cost is never below it and equals it when
+/// `Optimal`, and a good share of the instances whose LP bound does not prove the optimum are
+/// proved by the search (a search that never ran, or ran on a non-final LP and was reported
+/// as final, would fail here).
+#[test]
+fn generated_candidates_with_a_fractional_lp_prove_the_optimum() {
+    let (mut proved_by_search, mut fractional) = (0, 0);
+    for seed in 0..40u64 {
+        let (n, t, s) = (
+            7 + seed as usize % 4,
+            10 + seed as usize % 9,
+            2 + seed as usize % 2,
+        );
+        let full = if seed % 2 == 0 {
+            instance(2000 + seed, 2, n, t)
+        } else {
+            let mut r = ChaCha8Rng::seed_from_u64(seed);
+            let xs: Vec<f64> = (0..t.max(n)).map(|_| r.random_range(0.0..10.0)).collect();
+            Array2::from_shape_fn((n, t), |(k, j)| (xs[k] - xs[j]).abs())
+        };
+        let first = 1 + seed as usize % 3;
+        let pick =
+            |r: std::ops::Range<usize>| full.select(ndarray::Axis(0), &r.collect::<Vec<_>>());
+        let (head, tail) = (pick(0..first), pick(first..n));
+        let mut generator = FamilyGenerator {
+            rows: tail,
+            given: vec![false; n - first],
+            certify: true,
+        };
+        let c = cfg(s, None, SolverChoice::Dedicated);
+        let out = select_with_generator(head.view(), &mut generator, &c, 2, 1000).unwrap();
+        let sel = &out.selection;
+        let opt = brute_force(full.view(), s, None);
+        let scale = opt.abs().max(1.0);
+        assert!(out.bound_covers_omitted, "seed {seed}");
+        let mut combined = head.clone();
+        combined
+            .append(ndarray::Axis(0), out.generated.view())
+            .unwrap();
+        check(combined.view(), sel, s, None, 1e-6);
+        assert!(
+            sel.integer_bound <= opt + 1e-9 * scale,
+            "seed {seed}: {sel:?}"
+        );
+        assert!(
+            sel.integer_cost >= opt - 1e-9 * scale,
+            "seed {seed}: {sel:?}"
+        );
+        if sel.status == SelectStatus::Optimal {
+            assert!(
+                (sel.integer_cost - opt).abs() <= 1e-6 * scale,
+                "seed {seed}: {sel:?}"
+            );
+        }
+        if sel.lower_bound < opt - 1e-6 * scale {
+            fractional += 1;
+            if sel.status == SelectStatus::Optimal {
+                assert!(sel.nodes >= 1, "seed {seed}: {sel:?}");
+                proved_by_search += 1;
+            }
+        }
+    }
+    assert!(
+        proved_by_search >= 3,
+        "{proved_by_search} of {fractional} fractional instances proved by the search"
+    );
+}
+
 #[test]
 fn trivial_and_invalid_inputs() {
     let loss = instance(5, 0, 4, 10);
