@@ -10,8 +10,9 @@
 //! candidates fitted, the selection's certificate (integer cost, LP bound, gap, status) and
 //! whether the eq.-9 assignment (up to the numbering of the modes) and the selected centres
 //! equal those of the first variant, the partition's training misclassification, the
-//! refinement's alternations and the number of rows whose final mode differs from the first
-//! variant's. The
+//! refinement's alternations, the number of rows whose final mode differs from the first
+//! variant's and a fingerprint of the assignment, final modes and centres (to compare
+//! binaries). The
 //! last table is the worst case over the seeds per size and variant.
 
 use std::time::Instant;
@@ -94,6 +95,41 @@ fn variant_config(name: &str) -> anyhow::Result<ArxConfig> {
     Ok(c)
 }
 
+/// A fingerprint of what the run selected, to compare runs of different binaries: an FNV-1a
+/// hash of the eq.-9 assignment and the final modes (each with the modes numbered by first
+/// appearance, so up to their numbering) and of the sorted selected centres.
+fn fingerprint(report: &ArxReport) -> String {
+    fn canonical(labels: &[Option<usize>]) -> Vec<usize> {
+        let mut seen: Vec<usize> = Vec::new();
+        labels
+            .iter()
+            .map(|l| match l {
+                None => usize::MAX,
+                Some(m) => seen.iter().position(|x| x == m).unwrap_or_else(|| {
+                    seen.push(*m);
+                    seen.len() - 1
+                }),
+            })
+            .collect()
+    }
+    let mut centres = report.selected_centres.clone();
+    centres.sort_unstable();
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let words = canonical(&report.assignment)
+        .into_iter()
+        .chain([usize::MAX - 1])
+        .chain(canonical(&report.modes))
+        .chain([usize::MAX - 1])
+        .chain(centres);
+    for w in words {
+        for b in (w as u64).to_le_bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    format!("{h:016x}")
+}
+
 /// Worst case of one size and variant: T, variant, total s, MiB, gap, all same assignment,
 /// partition s, most rows whose final mode differs.
 type Worst = (usize, String, f64, f64, f64, bool, f64, usize);
@@ -121,10 +157,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!(
         "| T | seed | variant | total s | cand s | loss s | select s | part s | MiB | N | rows | \
          rounds | integer cost | lower bound | gap | status | same assign | same centres | \
-         part miscl | refine its | modes differ |"
+         part miscl | refine its | modes differ | fingerprint |"
     );
     println!(
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     );
     // (T, variant) -> worst total s, worst MiB, worst gap, all same, worst partition s, most
     // rows whose final mode differs.
@@ -173,7 +209,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     .count();
                 println!(
                     "| {} | {seed} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.0} | {} | {} | \
-                     {} | {:.6e} | {:.6e} | {:.1e} | {:?} | {} | {} | {:.5} | {} | {} |",
+                     {} | {:.6e} | {:.6e} | {:.1e} | {:?} | {} | {} | {:.5} | {} | {} | {} |",
                     r.report.origin.len(),
                     r.variant,
                     r.seconds,
@@ -194,6 +230,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     r.report.partition_misclassification,
                     r.report.refinement_iterations,
                     modes_differ,
+                    fingerprint(&r.report),
                 );
                 match worst.iter_mut().find(|w| w.0 == t && w.1 == r.variant) {
                     Some(w) => {
