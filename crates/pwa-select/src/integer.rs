@@ -106,13 +106,7 @@ pub(crate) fn greedy(
     let mut out = vec![0.0; n];
     while st.selected.len() < s.min(n) {
         let best = &st.best;
-        src.pass(1, &mut out, |_, row, o| {
-            let mut acc = 0.0;
-            for (&l, &b) in row.iter().zip(best) {
-                acc += l.min(b);
-            }
-            o[0] = acc;
-        });
+        src.row_sums(&mut out, |_| false, |l, j| l.min(best[j]));
         *passes += 1;
         let mut arg = None;
         let mut val = st.cost;
