@@ -143,28 +143,7 @@ pub(crate) fn local_search(
             break;
         }
         let width = m + 1;
-        let mut out = vec![0.0; n * width];
-        {
-            let (best, second, sigma, selected) = (&st.best, &st.second, &st.sigma, &st.selected);
-            src.pass(width, &mut out, |k, row, o| {
-                if selected.binary_search(&k).is_ok() {
-                    o.iter_mut().for_each(|x| *x = f64::INFINITY);
-                    return;
-                }
-                o.iter_mut().for_each(|x| *x = 0.0);
-                let mut base = 0.0;
-                for j in 0..row.len() {
-                    let l = row[j];
-                    let with_best = l.min(best[j]);
-                    base += with_best;
-                    let a = sigma[j];
-                    if a != crate::integer::OUTLIER {
-                        o[1 + a] += l.min(second[j]) - with_best;
-                    }
-                }
-                o[0] = base;
-            });
-        }
+        let out = swap_costs(src, &st);
         *passes += 1;
         let threshold = st.cost - 1e-12 * st.cost.abs().max(1e-300);
         let mut best_move: Option<(f64, usize, Option<usize>)> = None;
@@ -191,4 +170,117 @@ pub(crate) fn local_search(
         }
     }
     st
+}
+
+/// Per candidate `k` (`m + 1` values, `m` the number selected): the cost of adding `k`
+/// (`sum_t min(L_kt, best_t)`) and, per selected `j`, the change of replacing `j` by `k`
+/// (`sum over t served by j of min(L_kt, second_t) - min(L_kt, best_t)`); `+inf` for the
+/// selected candidates. Each sum is serial over `t` in order; four candidates are summed
+/// together (independent chains; the same values, bit for bit, as one at a time).
+fn swap_costs(src: &Source<'_>, st: &IntegerState) -> Vec<f64> {
+    let (n, t) = (src.n(), src.t());
+    let width = st.selected.len() + 1;
+    let mut out = vec![0.0; n * width];
+    let (best, second, sigma, selected) = (&st.best, &st.second, &st.sigma, &st.selected);
+    src.pass_blocks(width, &mut out, |k0, block, outs| {
+        let rows = outs.len() / width;
+        let mut live = Vec::with_capacity(rows);
+        for (r, o) in outs.chunks_mut(width).enumerate() {
+            if selected.binary_search(&(k0 + r)).is_ok() {
+                o.iter_mut().for_each(|x| *x = f64::INFINITY);
+            } else {
+                o.iter_mut().for_each(|x| *x = 0.0);
+                live.push(r);
+            }
+        }
+        let mut quads = live.chunks_exact(4);
+        for q in &mut quads {
+            let rs: [&[f64]; 4] = std::array::from_fn(|i| &block[q[i] * t..(q[i] + 1) * t]);
+            let mut os: [Vec<f64>; 4] = std::array::from_fn(|_| vec![0.0; width]);
+            let mut base = [0.0f64; 4];
+            for j in 0..t {
+                let (b, s2, a) = (best[j], second[j], sigma[j]);
+                for i in 0..4 {
+                    let l = rs[i][j];
+                    let with_best = l.min(b);
+                    base[i] += with_best;
+                    if a != OUTLIER {
+                        os[i][1 + a] += l.min(s2) - with_best;
+                    }
+                }
+            }
+            for i in 0..4 {
+                let o = &mut outs[q[i] * width..(q[i] + 1) * width];
+                o.copy_from_slice(&os[i]);
+                o[0] = base[i];
+            }
+        }
+        for &r in quads.remainder() {
+            let row = &block[r * t..(r + 1) * t];
+            let o = &mut outs[r * width..(r + 1) * width];
+            let mut base = 0.0;
+            for j in 0..t {
+                let l = row[j];
+                let with_best = l.min(best[j]);
+                base += with_best;
+                let a = sigma[j];
+                if a != OUTLIER {
+                    o[1 + a] += l.min(second[j]) - with_best;
+                }
+            }
+            o[0] = base;
+        }
+    });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array2;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(16))]
+
+        /// `swap_costs` (four candidates at a time) gives, bit for bit, the serial sums of
+        /// each candidate's add and replace costs, `+inf` for the selected.
+        #[test]
+        fn swap_costs_are_the_serial_sums(n in 2usize..40, t in 1usize..50, seed in 0u64..1000,
+                                          s in 1usize..4, rho in any::<bool>()) {
+            let mut x = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+            let mut next = move || {
+                x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((x >> 11) as f64 / (1u64 << 53) as f64) * 10.0
+            };
+            let m = Array2::from_shape_fn((n, t), |_| next());
+            let src = Source::Dense(m.view());
+            let rho = rho.then_some(4.0);
+            let sel: Vec<usize> = (0..s.min(n - 1)).map(|i| (i * 7 + seed as usize) % n).collect();
+            let st = IntegerState::new(&src, sel, rho);
+            let width = st.selected.len() + 1;
+            let out = swap_costs(&src, &st);
+            for k in 0..n {
+                let o = &out[k * width..(k + 1) * width];
+                if st.selected.binary_search(&k).is_ok() {
+                    prop_assert!(o.iter().all(|v| *v == f64::INFINITY));
+                    continue;
+                }
+                let mut want = vec![0.0; width];
+                let mut base = 0.0;
+                for j in 0..t {
+                    let l = m[(k, j)];
+                    let wb = l.min(st.best[j]);
+                    base += wb;
+                    if st.sigma[j] != OUTLIER {
+                        want[1 + st.sigma[j]] += l.min(st.second[j]) - wb;
+                    }
+                }
+                want[0] = base;
+                for i in 0..width {
+                    prop_assert_eq!(o[i].to_bits(), want[i].to_bits(), "candidate {} value {}", k, i);
+                }
+            }
+        }
+    }
 }

@@ -101,7 +101,7 @@ impl Source<'_> {
 
     /// One pass over all rows in blocks of [`CHUNK`]: `per_block(k0, rows, outs)` with the
     /// block's rows `k0..` (row-major, `T` each) and their outputs (`width` each).
-    fn pass_blocks<F>(&self, width: usize, out: &mut [f64], per_block: F)
+    pub(crate) fn pass_blocks<F>(&self, width: usize, out: &mut [f64], per_block: F)
     where
         F: Fn(usize, &[f64], &mut [f64]) + Sync,
     {
