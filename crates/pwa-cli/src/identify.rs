@@ -117,6 +117,12 @@ pub struct IdentifyArgs {
     /// (docs/structure.md, "Validation loss").
     #[arg(long, value_name = "LOSS")]
     pub validation_loss: Option<pwa_ident::structure::ValidationLoss>,
+    /// With --modes auto: which standard error sets the one-standard-error rule's tolerance:
+    /// `best-se` (the least error's) or `difference-se` (that of the difference between a
+    /// candidate's error and the least) [default: difference-se with --form io, best-se with
+    /// --form ss] (docs/structure.md, "The tolerance of the rule").
+    #[arg(long, value_name = "RULE")]
+    pub se_tolerance: Option<pwa_ident::structure::Tolerance>,
     /// [io] Nearest neighbours c of each local least-squares candidate [default: 2 (m + 1)].
     #[arg(long, value_name = "C")]
     pub neighbours: Option<usize>,
@@ -453,6 +459,12 @@ pub fn run(args: IdentifyArgs) -> anyhow::Result<usize> {
         bail!(
             "--validation-loss: it chooses the held-out error of --modes auto; without it \
              there is none (--order, --na and --nb auto keep the mean)"
+        );
+    }
+    if args.se_tolerance.is_some() && !matches!(args.modes, crate::path::ModesArg::Auto(_)) {
+        bail!(
+            "--se-tolerance: it sets the rule that chooses s under --modes auto; without it \
+             there is no choice of s (--order, --na and --nb auto keep best-se)"
         );
     }
     let wrong = misplaced(&args);

@@ -169,8 +169,8 @@ pub fn run(args: PathArgs) -> anyhow::Result<usize> {
     crate::identify::run(id)
 }
 
-/// The validation settings of the command line (`--switch-intervals`, `--validation-loss`),
-/// defaults otherwise.
+/// The validation settings of the command line (`--switch-intervals`, `--validation-loss`,
+/// `--se-tolerance`), defaults otherwise.
 fn structure_config(args: &crate::identify::IdentifyArgs) -> StructureConfig {
     let defaults = StructureConfig::default();
     StructureConfig {
@@ -179,6 +179,7 @@ fn structure_config(args: &crate::identify::IdentifyArgs) -> StructureConfig {
             .switch_intervals
             .map_or(defaults.switch_intervals, |w| w.setting()),
         validation_loss: args.validation_loss.or(defaults.validation_loss),
+        tolerance: args.se_tolerance.or(defaults.tolerance),
         ..defaults
     }
 }

@@ -390,6 +390,23 @@ fn validation_loss_reaches_the_path() {
         r["modes_path"]["config"]["validation_loss"]["median-capped"],
         20.0
     );
+    // The PWARX default tolerance is recorded; --se-tolerance overrides it.
+    assert_eq!(r["modes_path"]["config"]["tolerance"], "difference-se");
+    let out = run(&[
+        "--modes",
+        "auto:4",
+        "--se-tolerance",
+        "best-se",
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["modes_path"]["config"]["tolerance"], "best-se");
+    let out = run(&["--modes", "auto:4", "--se-tolerance", "widest"]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("widest"), "{}", stderr(&out));
     // A bad factor is named by the parser; without --modes auto there is no held-out error.
     let out = run(&["--modes", "auto:4", "--validation-loss", "median-capped:0"]);
     assert!(!out.status.success());
@@ -402,5 +419,9 @@ fn validation_loss_reaches_the_path() {
         "{}",
         stderr(&out)
     );
+    assert!(!model.exists());
+    let out = run(&["--modes", "3", "--se-tolerance", "best-se"]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("--se-tolerance"), "{}", stderr(&out));
     assert!(!model.exists());
 }
