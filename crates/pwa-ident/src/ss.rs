@@ -581,12 +581,16 @@ pub fn noise_level(matrix: ArrayView2<'_, f64>, modes: usize) -> f64 {
 /// [`SsConfig::selection_loss_bound`]); returns the bound c (None: left raw, or a noise level
 /// of 0).
 pub fn bound_losses(matrix: &mut Array2<f64>, bound: Option<f64>, modes: usize) -> Option<f64> {
-    let c = bound? * noise_level(matrix.view(), modes);
-    if !(c.is_finite() && c > 0.0) {
-        return None;
-    }
+    let c = scaled_bound(bound, || noise_level(matrix.view(), modes))?;
     matrix.mapv_inplace(|v| bounded(v, c));
     Some(c)
+}
+
+/// The bound c = `bound` x the noise level (computed only when `bound` is set) of both
+/// selection paths; None when unset or degenerate (a noise level of 0 or not finite).
+fn scaled_bound(bound: Option<f64>, level: impl FnOnce() -> f64) -> Option<f64> {
+    let c = bound? * level();
+    (c.is_finite() && c > 0.0).then_some(c)
 }
 
 /// Identifies candidates on all segments of length K (every `stride` samples) of all trials.
@@ -780,11 +784,10 @@ pub fn identify_ss(
     let sel_cfg = config.select_config();
     let matrix_free = cands.len().saturating_mul(n_obs) > config.dense_loss_limit;
     let (selection, loss_bound) = if matrix_free {
-        let c = config
-            .selection_loss_bound
-            .map(|b| b * loss.noise_level(config.modes))
-            .filter(|c| c.is_finite() && *c > 0.0);
-        loss.bound = c;
+        let c = scaled_bound(config.selection_loss_bound, || {
+            loss.noise_level(config.modes)
+        });
+        loss = loss.with_bound(c);
         seconds[1] = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let sel = pwa_select::select_matrix_free(&loss, &sel_cfg)?;
