@@ -571,7 +571,6 @@ pub(crate) fn identify_selected(
         submodels,
         partition,
     )?;
-    timings.total = start.elapsed().as_secs_f64();
     let selected_centres = parent
         .iter()
         .map(|&p| cands.centres[selection.selected[keep[p]]])
@@ -611,6 +610,7 @@ pub(crate) fn identify_selected(
             None => config.select.outlier_cost.unwrap_or(f64::NAN),
         })
         .collect();
+    timings.total = start.elapsed().as_secs_f64();
     let report = ArxReport {
         assignment_loss,
         n_candidates: cands.len(),
@@ -863,12 +863,19 @@ fn regressor_condition(r: ArrayView2<f64>) -> Option<f64> {
     if t == 0 || m == 0 {
         return None;
     }
+    // Each column's mean and standard deviation once (computing them per entry made this
+    // O(T^2 m): about 2 s at T = 20,000, more than the selection).
+    let (means, sds): (Vec<f64>, Vec<f64>) = (0..m)
+        .map(|j| {
+            let col = r.column(j);
+            let mean = col.sum() / t as f64;
+            let sd = (col.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / t as f64).sqrt();
+            (mean, sd)
+        })
+        .unzip();
     let x = Mat::<f64>::from_fn(t, m, |i, j| {
-        let col = r.column(j);
-        let mean = col.sum() / t as f64;
-        let sd = (col.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / t as f64).sqrt();
-        if sd > 0.0 {
-            (r[[i, j]] - mean) / sd
+        if sds[j] > 0.0 {
+            (r[[i, j]] - means[j]) / sds[j]
         } else {
             0.0
         }
@@ -877,4 +884,54 @@ fn regressor_condition(r: ArrayView2<f64>) -> Option<f64> {
     let max = sv.iter().copied().fold(0.0, f64::max);
     let min = sv.iter().copied().fold(f64::INFINITY, f64::min);
     Some(if min > 0.0 { max / min } else { f64::INFINITY })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::regressor_condition;
+    use ndarray::Array2;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(32))]
+
+        /// Two columns: the standardized matrix `Z` has `Z^T Z = t [[1, r], [r, 1]]` with `r`
+        /// the columns' correlation, so its condition number is `sqrt((1 + |r|) / (1 - |r|))`.
+        #[test]
+        fn two_columns_closed_form(
+            rows in prop::collection::vec((-5.0f64..5.0, -5.0f64..5.0), 3..40),
+            shift in -100.0f64..100.0,
+        ) {
+            let t = rows.len();
+            let x = Array2::from_shape_fn((t, 2), |(i, j)| {
+                if j == 0 { rows[i].0 + shift } else { rows[i].1 }
+            });
+            let mean = |j: usize| x.column(j).iter().sum::<f64>() / t as f64;
+            let (ma, mb) = (mean(0), mean(1));
+            let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+            for i in 0..t {
+                let (a, b) = (x[[i, 0]] - ma, x[[i, 1]] - mb);
+                sab += a * b;
+                saa += a * a;
+                sbb += b * b;
+            }
+            prop_assume!(saa > 1e-6 && sbb > 1e-6);
+            let r = (sab / (saa * sbb).sqrt()).abs();
+            prop_assume!(r < 0.999);
+            let expected = ((1.0 + r) / (1.0 - r)).sqrt();
+            let got = regressor_condition(x.view()).unwrap();
+            prop_assert!((got - expected).abs() <= 1e-8 * expected, "{got} vs {expected}");
+        }
+    }
+
+    /// A constant column standardizes to zeros: the condition number is infinite; no rows: none.
+    #[test]
+    fn constant_column_and_empty() {
+        let x = Array2::from_shape_fn((5, 2), |(i, j)| if j == 0 { i as f64 } else { 3.0 });
+        assert_eq!(regressor_condition(x.view()), Some(f64::INFINITY));
+        assert_eq!(
+            regressor_condition(Array2::<f64>::zeros((0, 2)).view()),
+            None
+        );
+    }
 }
