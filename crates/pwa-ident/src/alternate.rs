@@ -99,6 +99,12 @@ pub(crate) fn alternate(
                 labels[r] = pick.1;
             }
         }
+        if changed == 0 && it > 1 {
+            // The labels are those the current submodels and partition were fitted on: the
+            // refit and the SVM would fit the same again (the same optimum), so the iterate
+            // would not lower the model loss and the loop would stop here anyway.
+            break;
+        }
         if let Some(new) = refit(&labels)? {
             losses = new;
         }
