@@ -15,7 +15,7 @@
 use ndarray::{Array2, ArrayView2};
 
 use crate::colgen::rel;
-use crate::solve::{solve_with_dual_hook, solve_with_dual_warm};
+use crate::solve::{LpCarry, solve_with_dual_hook};
 use crate::source::{self, Source};
 use crate::{SelectConfig, SelectError, SelectStatus, Selection};
 
@@ -108,13 +108,30 @@ pub fn select_with_generator(
     // Once no candidate enters the LP and the branch-and-bound has run: each LP is solved with
     // the search, and the generator asked after it.
     let mut integer_phase = false;
+    // The previous LP's final active set and point, and how many rows entered since: when
+    // fewer rows entered than that set holds, the next LP's column generation starts from it
+    // (the LP changed little; after the first pricing round, where hundreds of rows enter, the
+    // previous set is obsolete and the integer solution alone is the start).
+    let mut carry = LpCarry::default();
+    let mut entered_rows = usize::MAX;
     let (selection, v) = loop {
         let n = all.len() / t.max(1);
         let view = ArrayView2::from_shape((n, t), &all).expect("rows of length T");
+        if entered_rows < carry.active.len() {
+            carry.start = std::mem::take(&mut carry.active);
+            carry.y = std::mem::take(&mut carry.y_out);
+        } else {
+            carry.start.clear();
+            carry.y.clear();
+        }
         if integer_phase {
-            let (sel, v) = solve_with_dual_warm(Source::Dense(view), config, &warm)?;
+            let (sel, v) =
+                solve_with_dual_hook(Source::Dense(view), config, &warm, None, Some(&mut carry))?;
             match ask.ask(view, &sel.selected, &v) {
-                Some(len) => all.extend_from_slice(&ask.buf[..len]),
+                Some(len) => {
+                    all.extend_from_slice(&ask.buf[..len]);
+                    entered_rows = len / t.max(1);
+                }
                 None => break (sel, v),
             }
             warm.clone_from(&sel.selected);
@@ -131,16 +148,28 @@ pub fn select_with_generator(
                 searched = search && entered.is_none();
                 entered.is_some()
             };
-            solve_with_dual_hook(Source::Dense(view), config, &warm, Some(&mut hook))?
+            solve_with_dual_hook(
+                Source::Dense(view),
+                config,
+                &warm,
+                Some(&mut hook),
+                Some(&mut carry),
+            )?
         };
         match entered {
-            Some(len) => all.extend_from_slice(&ask.buf[..len]),
+            Some(len) => {
+                all.extend_from_slice(&ask.buf[..len]);
+                entered_rows = len / t.max(1);
+            }
             None if !searched => break (sel, v),
             None => {
                 // After the search, the generator is asked once more under the same duals.
                 integer_phase = true;
                 match ask.ask(view, &sel.selected, &v) {
-                    Some(len) => all.extend_from_slice(&ask.buf[..len]),
+                    Some(len) => {
+                        all.extend_from_slice(&ask.buf[..len]);
+                        entered_rows = len / t.max(1);
+                    }
                     None => break (sel, v),
                 }
             }

@@ -132,7 +132,23 @@ pub(crate) fn solve_with_dual_warm(
     cfg: &SelectConfig,
     warm: &[usize],
 ) -> Result<(Selection, Vec<f64>), SelectError> {
-    solve_with_dual_hook(src, cfg, warm, None)
+    solve_with_dual_hook(src, cfg, warm, None, None)
+}
+
+/// Column generation's start carried from one LP to the next (`generate.rs`): the root LP
+/// starts from `start` (its point `y`, or empty) plus the integer solution, and leaves its
+/// final active set and point in `active` / `y_out`. Only column generation's path depends on
+/// it (the LP, and so its certificate, does not).
+#[derive(Default)]
+pub(crate) struct LpCarry {
+    /// Candidates to start column generation from (empty: the integer solution alone).
+    pub start: Vec<usize>,
+    /// A point over `start` (empty: none).
+    pub y: Vec<f64>,
+    /// The root LP's final active set (free candidates).
+    pub active: Vec<usize>,
+    /// Its best point, over `active`.
+    pub y_out: Vec<f64>,
 }
 
 /// Called once the LP is solved and the integer solution rounded, before the branch-and-bound,
@@ -151,6 +167,7 @@ pub(crate) fn solve_with_dual_hook(
     cfg: &SelectConfig,
     warm: &[usize],
     hook: Option<BeforeSearch<'_>>,
+    carry: Option<&mut LpCarry>,
 ) -> Result<(Selection, Vec<f64>), SelectError> {
     let start = Instant::now();
     cfg.validate()?;
@@ -169,7 +186,7 @@ pub(crate) fn solve_with_dual_hook(
     let m = scan(&src, &mut passes)?.max(cfg.outlier_cost.unwrap_or(0.0));
     let factor = scale_factor(m);
     if factor == 1.0 {
-        return solve_scaled(src, cfg, start, passes, warm, hook);
+        return solve_scaled(src, cfg, start, passes, warm, hook, carry);
     }
     let scaled = Scaled { inner: src, factor };
     let orig_rho = cfg.outlier_cost;
@@ -189,7 +206,8 @@ pub(crate) fn solve_with_dual_hook(
     let hook = unscaled
         .as_mut()
         .map(|h| h as &mut dyn FnMut(&[usize], &[f64], bool) -> bool);
-    let (mut sel, mut v) = solve_scaled(Source::Oracle(&scaled), &cfg, start, 0, warm, hook)?;
+    let (mut sel, mut v) =
+        solve_scaled(Source::Oracle(&scaled), &cfg, start, 0, warm, hook, carry)?;
     // Back to the caller's scale. The scaling is exact, except that scaling down rounds each
     // loss (and rho) by at most `delta` (half the smallest subnormal, in the caller's units)
     // where it underflows; every observation's LP cost moves by at most `delta` with them. The
@@ -238,6 +256,7 @@ fn solve_scaled(
     mut passes: usize,
     warm: &[usize],
     mut hook: Option<BeforeSearch<'_>>,
+    mut carry: Option<&mut LpCarry>,
 ) -> Result<(Selection, Vec<f64>), SelectError> {
     let (n, t) = (src.n(), src.t());
     let (s, rho, tol) = (cfg.modes, cfg.outlier_cost, cfg.gap_tolerance);
@@ -255,6 +274,10 @@ fn solve_scaled(
         } else {
             IntegerState::new(&src, used, rho)
         };
+        if let Some(c) = carry.as_deref_mut() {
+            c.active.clear();
+            c.y_out.clear();
+        }
         let mut v: Vec<f64> = (0..t).map(|j| st.cost_of(j)).collect();
         let mut g = vec![0.0; n];
         let mut scratch = Vec::new();
@@ -330,17 +353,34 @@ fn solve_scaled(
         // Column generation over candidates, starting from the integer solution (or, when it
         // is empty because no candidate beats the outlier cost, from any one candidate).
         None => {
-            let start = if st.selected.is_empty() {
+            let mut start = if st.selected.is_empty() {
                 vec![0]
             } else {
                 st.selected.clone()
             };
+            // A carried start: those candidates (and their point) first, then the integer
+            // solution's that are not among them.
+            let mut y0 = Vec::new();
+            if let Some(c) = carry.as_deref()
+                && !c.start.is_empty()
+            {
+                let mut from: Vec<usize> = c.start.iter().copied().filter(|&k| k < n).collect();
+                if from.len() == c.start.len() && c.y.len() == from.len() {
+                    y0.clone_from(&c.y);
+                }
+                for k in start {
+                    if !from.contains(&k) {
+                        from.push(k);
+                    }
+                }
+                start = from;
+            }
             let run = colgen::solve_lp(
                 &src,
                 cfg,
                 &Node::root(n, s),
                 start,
-                &[],
+                &y0,
                 st.cost,
                 None,
                 None,
@@ -350,6 +390,16 @@ fn solve_scaled(
             (run, None)
         }
     };
+    if let Some(c) = carry {
+        // (The exact solver has no active set: nothing to carry.)
+        if choice == SolverChoice::Exact {
+            c.active.clear();
+            c.y_out.clear();
+        } else {
+            c.active.clone_from(&root.active);
+            c.y_out.clone_from(&root.y);
+        }
+    }
     let (y_best, active) = (&root.y, &root.active);
 
     // Rounding: the s candidates of largest y, improved by swaps; keep the better solution.
