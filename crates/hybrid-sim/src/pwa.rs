@@ -1,7 +1,7 @@
 //! Piecewise-affine hybrid systems: affine modes `x' = A x + B u + c`, hyperplane guards
 //! `g(x) = a . x + b` and affine resets `x+ = M x- + r`.
 
-use ndarray::{Array2, ArrayView1, ArrayView2};
+use ndarray::{ArrayView1, ArrayView2};
 use serde::{Deserialize, Serialize};
 
 use pwa_core::dense;
@@ -91,21 +91,7 @@ impl AffineMode {
                 "from_discrete_zoh: sample period dt = {dt} must be positive"
             )));
         }
-        let m = n + p + 1;
-        let mut aug = Array2::<f64>::zeros((m, m));
-        for i in 0..n {
-            for j in 0..n {
-                aug[[i, j]] = ad[[i, j]];
-            }
-            for j in 0..p {
-                aug[[i, n + j]] = bd[[i, j]];
-            }
-            aug[[i, n + p]] = gd[i];
-        }
-        for i in n..m {
-            aug[[i, i]] = 1.0;
-        }
-        let l = dense::logm(aug.view())? / dt;
+        let l = dense::zoh_log(ad, bd, gd)? / dt;
         let a = (0..n * n).map(|k| l[[k / n, k % n]]).collect();
         let b = (0..n * p).map(|k| l[[k / p, n + k % p]]).collect();
         let c = (0..n).map(|i| l[[i, n + p]]).collect();

@@ -24,6 +24,8 @@
 //!   `k = 0..=d`, from one exponential of the block matrix `[[A, I, 0..], [0, 0, I, ..], ..]`
 //!   (Van Loan 1978). With `u(s) = sum_k U_k s^k / k!`, the solution of `x' = A x + B u + c` is
 //!   `x(h) = Phi x(0) + Gamma_0 (B U_0 + c) + sum_{k>=1} Gamma_k B U_k`.
+//! - [`zoh_log`]: the logarithm of a discrete-time affine mode's augmented map
+//!   `[[Ad, Bd, gd], [0, I, 0], [0, 0, 1]]` (the generator of its zero-order-hold flow).
 //! - [`left_inverse`]: `(C^T C)^-1 C^T` of a full-column-rank `C`.
 //! - [`lstsq`] and [`pseudo_inverse`]: minimum-norm least squares and the pseudo-inverse by a
 //!   truncated thin SVD (faer's), for rank-deficient or larger problems (regressions of the
@@ -654,6 +656,56 @@ pub fn logm(a: ArrayView2<'_, f64>) -> Result<Array2<f64>, DenseError> {
     let n = square(a, "logm")?;
     let v = logm_rm(n, &to_rm(a))?;
     Ok(Array2::from_shape_vec((n, n), v).expect("shape"))
+}
+
+/// The augmented map `[[Ad, Bd, gd], [0, I, 0], [0, 0, 1]]` (`(n + p + 1)` square) of the
+/// discrete-time affine mode `x+ = Ad x + Bd u + gd` with the input held over the sample.
+///
+/// Errors when the shapes do not agree (`Ad` n x n, `Bd` n x p, `gd` of length n, n >= 1).
+pub fn zoh_augmented(
+    ad: ArrayView2<'_, f64>,
+    bd: ArrayView2<'_, f64>,
+    gd: ndarray::ArrayView1<'_, f64>,
+) -> Result<Array2<f64>, DenseError> {
+    let (n, n2) = ad.dim();
+    let (nb, p) = bd.dim();
+    if n == 0 || n2 != n || nb != n || gd.len() != n {
+        return Err(fail(
+            "zoh_augmented",
+            format!(
+                "Ad is {n} x {n2}, Bd is {nb} x {p}, gd has {} entries",
+                gd.len()
+            ),
+        ));
+    }
+    let m = n + p + 1;
+    let mut aug = Array2::<f64>::zeros((m, m));
+    for i in 0..n {
+        for j in 0..n {
+            aug[[i, j]] = ad[[i, j]];
+        }
+        for j in 0..p {
+            aug[[i, n + j]] = bd[[i, j]];
+        }
+        aug[[i, n + p]] = gd[i];
+    }
+    for i in n..m {
+        aug[[i, i]] = 1.0;
+    }
+    Ok(aug)
+}
+
+/// The generator of a discrete-time affine mode read as an exact zero-order-hold
+/// discretization: the principal logarithm `L` of its augmented map ([`zoh_augmented`]), per
+/// sample. `L = [[A dt, B dt, c dt], [0, 0, 0]]` for the continuous-time `x' = A x + B u + c`
+/// sampled every `dt`, and `expm(theta L)` is the flow over the fraction `theta` of a sample
+/// with the input held. Errors as [`zoh_augmented`] and [`logm`].
+pub fn zoh_log(
+    ad: ArrayView2<'_, f64>,
+    bd: ArrayView2<'_, f64>,
+    gd: ndarray::ArrayView1<'_, f64>,
+) -> Result<Array2<f64>, DenseError> {
+    logm(zoh_augmented(ad, bd, gd)?.view())
 }
 
 fn square(a: ArrayView2<'_, f64>, function: &'static str) -> Result<usize, DenseError> {
