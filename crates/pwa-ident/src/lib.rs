@@ -38,6 +38,7 @@ mod alternate;
 pub mod arx;
 pub mod baseline;
 pub mod candidates;
+pub mod crossing;
 pub mod error;
 pub mod loss;
 pub mod order;

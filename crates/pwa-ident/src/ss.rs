@@ -42,6 +42,7 @@ use pwa_select::{LossOracle, SelectConfig, SelectError, Selection, SolverChoice}
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+pub use crate::crossing::CrossingPartition;
 use crate::error::IdentError;
 pub use crate::ss_refit::{PartitionSamples, RefitSamples};
 use crate::subspace::{
@@ -124,6 +125,20 @@ pub struct SsConfig {
     pub refinement_iterations: usize,
     /// Stop after this many alternations without a lower model loss (default 3; >= 1).
     pub refinement_patience: usize,
+    /// Whether and how the partition learns from the crossing points of the label switches
+    /// (q = n only; default [`CrossingPartition::Off`]): the state at which each switching
+    /// interval crossed from one mode's region into the other's, estimated from the two modes'
+    /// fractional zero-order-hold flows ([`crate::crossing`], `docs/subspace.md`).
+    pub crossing: CrossingPartition,
+    /// Samples on each side of a label switch fitted with its crossing (default 3; >= 1): the
+    /// crossing state and time that best explain the samples around the switch, those before
+    /// on the first mode's flow and those after on the second's.
+    pub crossing_window: usize,
+    /// Weight of each crossing sample of [`CrossingPartition::Pairs`] in the SVM (default 5; > 0).
+    pub crossing_weight: f64,
+    /// Offset of the crossing samples of [`CrossingPartition::Pairs`] from the crossing point,
+    /// in samples of the flow (default 0.1; > 0).
+    pub crossing_offset: f64,
     /// Solver of the selection (default `Auto`).
     pub solver: SolverChoice,
     /// Relative gap requested from the selection (default `1e-6`).
@@ -170,6 +185,10 @@ impl Default for SsConfig {
             refinement_gamma: 10.0,
             refinement_iterations: 30,
             refinement_patience: 3,
+            crossing: CrossingPartition::Off,
+            crossing_window: 3,
+            crossing_weight: 5.0,
+            crossing_offset: 0.1,
             solver: SolverChoice::Auto,
             gap_tolerance: 1e-6,
             dense_loss_limit: 64_000_000,
@@ -284,6 +303,17 @@ impl SsConfig {
                 "refinement_gamma",
                 format!("must be finite and > 0, got {}", self.refinement_gamma),
             );
+        }
+        for (name, v) in [
+            ("crossing_weight", self.crossing_weight),
+            ("crossing_offset", self.crossing_offset),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(name, format!("must be finite and > 0, got {v}"));
+            }
+        }
+        if self.crossing_window == 0 {
+            return bad("crossing_window", "must be at least 1".into());
         }
         if self.refinement_iterations == 0 || self.refinement_patience == 0 {
             return bad(
@@ -893,6 +923,32 @@ pub fn identify_ss(
             svm_weights.push(refit.partition_weights[o]);
         }
     }
+    // Crossing points of the label switches (q = n), see `crate::crossing`.
+    let crossings = if config.crossing != CrossingPartition::Off && q == n && s_modes >= 2 {
+        crate::crossing::crossing_points(&crate::crossing::CrossingData {
+            trials: &loss.trials,
+            observations: obs,
+            labels: &refit.labels,
+            modes: &modes,
+            misfit_factor: config.trim_factor,
+            window: config.crossing_window,
+        })
+    } else {
+        Vec::new()
+    };
+    let n_learned = labels.len();
+    let pairs = config.crossing == CrossingPartition::Pairs && !crossings.is_empty();
+    if pairs {
+        let (f, l, w) = crate::crossing::pair_samples(
+            &crossings,
+            dim > n,
+            config.crossing_offset,
+            config.crossing_weight,
+        );
+        feats.extend(f);
+        labels.extend(l);
+        svm_weights.extend(w);
+    }
     let fx = Array2::from_shape_vec((labels.len(), dim), feats).expect("rows of equal length");
     let mut refinement_iterations = 0;
     let (partition, train_mis) = if s_modes <= 1 || svm_weights.iter().all(|w| *w <= 0.0) {
@@ -906,7 +962,7 @@ pub fn identify_ss(
             &config.svm,
         )?;
         let mut part = (fit.partition, fit.training_misclassification);
-        if config.partition_refinement && window / 2 == 0 {
+        if config.partition_refinement && window / 2 == 0 && !pairs {
             // The PARC-style alternation (shared with the input/output form), with the modes
             // fixed: the losses are the refit's.
             let losses: Vec<Vec<f64>> = refit
@@ -930,6 +986,21 @@ pub fn identify_ss(
             )? {
                 part = (b.partition, b.training_misclassification);
                 refinement_iterations = b.iterations;
+            }
+        }
+        if config.crossing == CrossingPartition::Hyperplane && s_modes == 2 {
+            let scale: Vec<f64> = (0..dim)
+                .map(|k| {
+                    let c = fx.column(k);
+                    let sd = c.std(0.0);
+                    if sd > 0.0 { 1.0 / sd } else { 1.0 }
+                })
+                .collect();
+            if let Some(p) = crate::crossing::hyperplane_partition(&crossings, dim > n, &scale) {
+                let wrong = (0..n_learned)
+                    .filter(|&r| p.region(fx.row(r)) != labels[r])
+                    .count();
+                part = (p, wrong as f64 / n_learned.max(1) as f64);
             }
         }
         part
