@@ -21,8 +21,9 @@
 //!    otherwise alignment on the states at the switches (see `docs/subspace.md`).
 //! 5. **Refit** of every mode by trimmed, iterated least squares (observations whose residual
 //!    is far above their mode's median are left out; in output coordinates D is estimated from
-//!    every step), alternating with a **reassignment** of the observations by a
-//!    switch-penalized segmentation over the refitted modes (`crates/pwa-ident/src/ss_refit.rs`).
+//!    every step, by two-stage least squares with past outputs as instruments), alternating
+//!    with a **reassignment** of the observations by a switch-penalized segmentation over the
+//!    refitted modes (`crates/pwa-ident/src/ss_refit.rs`).
 //! 6. **Partition** of `[x; u]` or `x` by [`pwa_partition`], learned from bracketed labels
 //!    (each state labelled by the sample intervals on both sides of it, so that a transition
 //!    inside an interval does not mislabel it) with confidence weights, then the PARC-style
@@ -43,7 +44,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::IdentError;
-pub use crate::ss_refit::{PartitionSamples, RefitSamples};
+pub use crate::ss_refit::{PartitionSamples, RefitEstimator, RefitSamples};
 use crate::subspace::{
     SubspaceConfig, SubspaceFit, check_finite, identify_segment, lstsq, min_segment_len, to_faer,
     to_ndarray,
@@ -88,6 +89,9 @@ pub struct SsConfig {
     pub refit: bool,
     /// Which observations the refit uses (default [`RefitSamples::Trimmed`]).
     pub refit_samples: RefitSamples,
+    /// Estimator of the refit in output coordinates (q = n; default
+    /// [`RefitEstimator::InstrumentalVariables`]).
+    pub refit_estimator: RefitEstimator,
     /// Observations whose residual under their mode exceeds this many times the mode's median
     /// residual are trimmed from the refit and relabelled for the partition (default 10; > 1).
     pub trim_factor: f64,
@@ -159,6 +163,7 @@ impl Default for SsConfig {
             normalize_outputs: true,
             refit: true,
             refit_samples: RefitSamples::Trimmed,
+            refit_estimator: RefitEstimator::InstrumentalVariables,
             trim_factor: 10.0,
             refit_iterations: 3,
             reassign: true,

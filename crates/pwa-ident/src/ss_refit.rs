@@ -57,6 +57,22 @@ pub enum PartitionSamples {
     Bracketed,
 }
 
+/// How the refit of a mode in output coordinates (q = n, C = I) estimates the regression
+/// `y(t+1) = A y(t) + (B - A D) u(t) + D u(t+1) + g`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RefitEstimator {
+    /// Ordinary least squares. The regressor y(t) carries the measurement noise, so least
+    /// squares shrinks A toward zero (errors in variables): about 1-3 % on the eigenvalues of
+    /// the generic sets at 1 % noise, even on the true labels.
+    LeastSquares,
+    /// Two-stage least squares with the instruments `[y(t-1), y(t-2), u(t-1), u(t), u(t+1), 1]`:
+    /// the past outputs are correlated with y(t) but not with the noise of y(t) and y(t+1), so
+    /// the estimate is consistent. Steps with t < 2 are left out. The default; see
+    /// `docs/subspace.md`.
+    InstrumentalVariables,
+}
+
 /// The trials and observations the refit works on.
 pub(crate) struct RefitData<'a> {
     pub trials: &'a [(ArrayView2<'a, f64>, ArrayView2<'a, f64>)],
@@ -300,6 +316,7 @@ fn refit_mode(
     use_obs: &[bool],
     states: &[Option<Vec<f64>>],
     output_coordinates: bool,
+    estimator: RefitEstimator,
 ) -> Result<Option<SubspaceFit>, IdentError> {
     let (n, p, q) = (m.a.nrows(), m.b.ncols(), m.c.nrows());
     let obs = d.observations;
@@ -313,8 +330,10 @@ fn refit_mode(
         // linear regression in which D is estimated from every kept step (the output
         // equation alone holds no information on D in these coordinates).
         let dim = n + 2 * p;
+        let iv = estimator == RefitEstimator::InstrumentalVariables;
         let mut feats = Vec::new();
         let mut target = Vec::new();
+        let mut inst = Vec::new();
         for o in 0..n_obs {
             if labels[o] != Some(i) || !use_obs[o] {
                 continue;
@@ -324,8 +343,15 @@ fn refit_mode(
             }
             let (tr, t) = obs[o];
             let (u, y) = d.trials[tr];
-            if t + 1 >= y.nrows() {
+            if t + 1 >= y.nrows() || (iv && t < 2) {
                 continue;
+            }
+            if iv {
+                inst.extend(y.row(t - 1).iter().copied());
+                inst.extend(y.row(t - 2).iter().copied());
+                inst.extend(u.row(t - 1).iter().copied());
+                inst.extend(u.row(t).iter().copied());
+                inst.extend(u.row(t + 1).iter().copied());
             }
             feats.extend(y.row(t).iter().copied());
             feats.extend(u.row(t).iter().copied());
@@ -336,8 +362,17 @@ fn refit_mode(
         if rows < 2 * (dim + 1) {
             return Ok(None);
         }
-        let f = Array2::from_shape_vec((rows, dim), feats).expect("rows of equal length");
+        let mut f = Array2::from_shape_vec((rows, dim), feats).expect("rows of equal length");
         let tg = Array2::from_shape_vec((rows, n), target).expect("rows of equal length");
+        if iv {
+            // First stage: the regressors' projection on the instruments.
+            let z = Array2::from_shape_vec((rows, 2 * n + 3 * p), inst).expect("equal rows");
+            let (m1, o1, rank1) = affine_lstsq(&z, &f)?;
+            if rank1 < 2 * n + 3 * p + 1 {
+                return Ok(None);
+            }
+            f = z.dot(&m1.t()) + &o1;
+        }
         let (coef, g, rank) = affine_lstsq(&f, &tg)?;
         if rank < dim + 1 {
             return Ok(None);
@@ -451,6 +486,7 @@ pub(crate) fn refit_and_label(
                 &use_obs,
                 &states,
                 output_coordinates[i],
+                config.refit_estimator,
             )?
             else {
                 continue;
@@ -586,4 +622,76 @@ pub(crate) fn refit_and_label(
         partition_weights,
         states,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::score::eigenvalue_error;
+    use crate::synth::{SsSpec, ss_data};
+
+    /// Refits every true mode on its true steps (those whose next step is in the same mode)
+    /// with `estimator`; returns the worst relative eigenvalue error against the truth.
+    fn oracle_refit_error(seed: u64, estimator: RefitEstimator) -> f64 {
+        let spec = SsSpec {
+            trials: 10,
+            noise: 0.02,
+            ..SsSpec::default()
+        };
+        let set = ss_data(&spec, seed).unwrap();
+        let trials: Vec<_> = set.train.trials().iter().map(|t| (t.u(), t.y())).collect();
+        let mut observations = Vec::new();
+        let mut labels = Vec::new();
+        for (tr, t) in set.train.trials().iter().enumerate() {
+            let m = t.modes().unwrap();
+            for (k, &mk) in m.iter().enumerate().take(m.len() - 1) {
+                observations.push((tr, k));
+                labels.push(Some(mk));
+            }
+        }
+        let weights = vec![1.0; 2];
+        let d = RefitData {
+            trials: &trials,
+            observations: &observations,
+            weights: &weights,
+            window: 1,
+        };
+        let use_obs = vec![true; labels.len()];
+        let mut worst = 0.0f64;
+        for (i, truth) in set.truth.submodels.iter().enumerate() {
+            let start = SubspaceFit {
+                a: Array2::zeros((2, 2)),
+                b: Array2::zeros((2, 1)),
+                c: Array2::eye(2),
+                d: Array2::zeros((2, 1)),
+                g: Array1::zeros(2),
+                h: Array1::zeros(2),
+                singular_values: Vec::new(),
+                block_rows: 0,
+                residual_rms: 0.0,
+            };
+            let fit = refit_mode(&d, &start, i, &labels, &use_obs, &[], true, estimator)
+                .unwrap()
+                .expect("enough steps");
+            worst = worst.max(eigenvalue_error(fit.a.view(), truth.a.view()).unwrap());
+        }
+        worst
+    }
+
+    /// Errors in variables: at 2 % output noise the least-squares refit on the true labels
+    /// shrinks the eigenvalues by more than 2 % (the noisy regressor y(t)); the instrumental-
+    /// variable refit recovers them to 1 % (measured: least squares 5.6 / 3.3 %, two-stage
+    /// least squares 0.4 / 0.1 % on seeds 0 / 1).
+    #[test]
+    fn instrumental_refit_removes_the_errors_in_variables_bias() {
+        for seed in [0u64, 1] {
+            let ls = oracle_refit_error(seed, RefitEstimator::LeastSquares);
+            let iv = oracle_refit_error(seed, RefitEstimator::InstrumentalVariables);
+            assert!(
+                ls > 0.02,
+                "seed {seed}: least squares error {ls} (expected > 2 %)"
+            );
+            assert!(iv <= 0.01, "seed {seed}: instrumental-variable error {iv}");
+        }
+    }
 }
