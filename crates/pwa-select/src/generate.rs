@@ -129,8 +129,7 @@ pub fn select_with_generator(
                 solve_with_dual_hook(Source::Dense(view), config, &warm, None, Some(&mut carry))?;
             match ask.ask(view, &sel.selected, &v) {
                 Some(len) => {
-                    all.extend_from_slice(&ask.buf[..len]);
-                    entered_rows = len / t.max(1);
+                    entered_rows = append_rows(&mut all, &ask.buf[..len], t);
                 }
                 None => break (sel, v),
             }
@@ -158,8 +157,7 @@ pub fn select_with_generator(
         };
         match entered {
             Some(len) => {
-                all.extend_from_slice(&ask.buf[..len]);
-                entered_rows = len / t.max(1);
+                entered_rows = append_rows(&mut all, &ask.buf[..len], t);
             }
             None if !searched => break (sel, v),
             None => {
@@ -167,8 +165,7 @@ pub fn select_with_generator(
                 integer_phase = true;
                 match ask.ask(view, &sel.selected, &v) {
                     Some(len) => {
-                        all.extend_from_slice(&ask.buf[..len]);
-                        entered_rows = len / t.max(1);
+                        entered_rows = append_rows(&mut all, &ask.buf[..len], t);
                     }
                     None => break (sel, v),
                 }
@@ -290,4 +287,11 @@ fn pricing(
         .map(|j| selected.iter().map(|&k| loss[(k, j)]).fold(rho, f64::min))
         .collect();
     (threshold, served, q)
+}
+
+/// Appends the generated rows (`rows.len() / t` of them, each of length `t`) to `all` and
+/// returns how many entered.
+fn append_rows(all: &mut Vec<f64>, rows: &[f64], t: usize) -> usize {
+    all.extend_from_slice(rows);
+    rows.len() / t.max(1)
 }
