@@ -81,6 +81,9 @@ pub(crate) struct QpSolution {
     /// Rows whose hinge the final working-set solve took as linear (0 for the full solve).
     #[cfg_attr(not(test), allow(dead_code))]
     pub linearized_rows: usize,
+    /// Rows in the QP of the last bias polish (0 without a polish or for the full solve).
+    #[cfg_attr(not(test), allow(dead_code))]
+    pub polish_rows: usize,
 }
 
 /// A QP in Clarabel's form: `(P, q, A, rhs, cones)`.
@@ -490,6 +493,7 @@ impl Qp<'_> {
             working_set_rounds: 0,
             working_set_rows: self.labels.len(),
             linearized_rows: 0,
+            polish_rows: 0,
         }
     }
 
@@ -553,9 +557,11 @@ impl Qp<'_> {
     /// [`RowState::Linear`] if deep in the linear regime of one constraint (its largest `u_j`
     /// at least [`LINEAR_DEPTH`], and that much above every other `u`), else into the QP
     /// ([`RowState::In`]); a linearized row whose linear term is not its hinge (up to
-    /// `tolerance`) enters the QP. With `shrink`, rows of the QP deep in the linear regime are
-    /// linearized too when any row moved (done once: the state then only moves from `Out` to
-    /// `Linear` to `In`, so the rounds end).
+    /// `tolerance`) enters the QP. When any row moved, the rows left out within [`JOIN_BAND`]
+    /// of their margin (`u > -JOIN_BAND`) enter too, the same way (only the rounds' path
+    /// changes: the optimality test is the one above). With `shrink`, rows of the QP deep in
+    /// the linear regime are linearized too when any row moved (done once: the state then only
+    /// moves from `Out` to `Linear` to `In`, so the rounds end).
     fn update_states(
         &self,
         margins: &Array2<f64>,
@@ -586,6 +592,20 @@ impl Qp<'_> {
                     moved += 1;
                 }
                 _ => {}
+            }
+        }
+        if moved > 0 {
+            for (t, st) in state.iter_mut().enumerate() {
+                if *st == RowState::Out {
+                    let (j, u, second) = self.hinge_terms(margins, biases, t);
+                    if u > -JOIN_BAND {
+                        *st = if deep(u, second) {
+                            RowState::Linear(j)
+                        } else {
+                            RowState::In
+                        };
+                    }
+                }
             }
         }
         if shrink && moved > 0 {
@@ -636,11 +656,15 @@ impl Qp<'_> {
     /// linearized row's hinge equal to its term (up to `tolerance`), it has the same objective
     /// in the full QP, hence is its optimum, and the multipliers (0 outside, `c_t` on the
     /// linearized term) complete a KKT point. Otherwise the rows that contradict it move
-    /// (see [`Qp::update_states`]) and it is solved again. The bias polish runs on the same
-    /// relaxation (the linearized terms in its budget row); its feasible set contains the full
-    /// polish's, so its least-norm biases are the full polish's as soon as they leave every row
-    /// as the stage-1 point does: otherwise those rows join the QP and the polish runs again
-    /// (the stage-1 point stays optimal: the rows that join have their stage-1 hinge). The
+    /// (see [`Qp::update_states`]) and it is solved again. The bias polish runs on a relaxation
+    /// of its own: the final working set without its rows at least [`POLISH_BAND`] past their
+    /// margin (left out) and with its rows [`POLISH_BAND`] deep in the linear regime of one
+    /// constraint linearized, the linearized terms in its budget row. At the stage-1 point
+    /// these rows' hinges are what the relaxation takes (0, or the one term), so the budget is
+    /// the full one; its feasible set contains the full polish's, so its least-norm biases are
+    /// the full polish's as soon as they leave every row as the stage-1 point does: otherwise
+    /// those rows join the polish's QP and it runs again (the stage-1 point stays optimal: the
+    /// rows that join have their stage-1 hinge). The
     /// acceptance test of the polish and the objective are evaluated on all rows. If a
     /// relaxation with linearized rows fails to solve (e.g. unbounded biases without
     /// `bias_regularization`), its linearized rows join the QP.
@@ -694,8 +718,23 @@ impl Qp<'_> {
             }
             let stage1_sub = sub;
             let mut polished = None;
+            // The polish's own working set (see POLISH_BAND): the checks below hold it to
+            // every row, so only its time depends on this choice.
+            if polish {
+                for (t, st) in state.iter_mut().enumerate() {
+                    if *st == RowState::In {
+                        let (j, u, second) = self.hinge_terms(&margins, &stage1.biases, t);
+                        if u < -POLISH_BAND {
+                            *st = RowState::Out;
+                        } else if linearize && u >= POLISH_BAND && u - second >= POLISH_BAND {
+                            *st = RowState::Linear(j);
+                        }
+                    }
+                }
+            }
             let mut sub = SubProblem::gather(self, &state);
             let mut polishing = polish;
+            let mut polish_rows = 0;
             while polishing {
                 let sub_qp = sub.qp(self);
                 let sub_margins = sub_qp.weight_margins(&stage1.weights);
@@ -718,6 +757,7 @@ impl Qp<'_> {
                 };
                 iterations += it;
                 solve_time += time;
+                polish_rows = sub.rows.len();
                 let missing = self.violators(&margins, &b, &state, tolerance);
                 if missing.is_empty() {
                     polished = Some((b, 0, 0.0));
@@ -743,8 +783,9 @@ impl Qp<'_> {
             stage1.dual_objective += stage1_sub.linear.constant;
             let mut solution = self.finish(stage1, &margins, polished, tolerance);
             solution.working_set_rounds = rounds;
-            solution.working_set_rows = sub.rows.len();
-            solution.linearized_rows = sub.linear_rows.len();
+            solution.working_set_rows = stage1_sub.rows.len();
+            solution.linearized_rows = stage1_sub.linear_rows.len();
+            solution.polish_rows = polish_rows;
             return Ok(solution);
         }
     }
@@ -765,6 +806,17 @@ enum RowState {
 /// every other term, is linearized (in margins of the standardized problem: it lies half a
 /// margin past its constraint, so the next rounds' small moves keep it in the linear regime).
 const LINEAR_DEPTH: f64 = 0.5;
+
+/// While any row violates its margin, the rows left out whose margin is below `1 + JOIN_BAND`
+/// (largest term `u_j > -JOIN_BAND`) join too: they are the rows the next round's small moves
+/// are likely to push below margin 1, and taking them now saves rounds (each a full solve).
+const JOIN_BAND: f64 = 0.5;
+
+/// The bias polish runs on the stage-1 working set without its rows whose largest term is below
+/// `-POLISH_BAND` (margin at least `1 + POLISH_BAND`: their hinge stays 0 under the polish's small
+/// bias moves) and with its rows at least `POLISH_BAND` deep in the linear regime of one
+/// constraint linearized; the polished biases are checked against every row as before.
+const POLISH_BAND: f64 = LINEAR_DEPTH;
 
 /// A stage-1 solution before the bias polish.
 struct Stage1 {

@@ -690,6 +690,16 @@ fn working_set_adds_the_violators_the_first_set_misses() {
         assert!(sol.working_set_rows < x.nrows(), "every row was needed");
         // Rows deep on the wrong side of one margin were linearized, not solved in the QP.
         assert!(sol.linearized_rows > 0, "no row was linearized");
+        // The polish ran on fewer rows than stage 1 (rows far from their margin left out or
+        // linearized) and still gave the full polish's biases (compare_working_set).
+        if polish {
+            assert!(
+                sol.polish_rows > 0 && sol.polish_rows < sol.working_set_rows,
+                "polish rows {} of {}",
+                sol.polish_rows,
+                sol.working_set_rows
+            );
+        }
         check_kkt(&raw, 3, SvmConfig::default().bias_regularization, 1e-5);
     }
 }
