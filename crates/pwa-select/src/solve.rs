@@ -597,3 +597,124 @@ fn finish(
         seconds: start.elapsed().as_secs_f64(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array2;
+    use proptest::prelude::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A loss matrix of `n` candidates over `t` observations: distances between random points
+    /// in the plane (a k-median instance, often fractional for small `s`).
+    fn instance(n: usize, t: usize, seed: u64) -> Array2<f64> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let pts: Vec<(f64, f64)> = (0..n.max(t))
+            .map(|_| (rng.random(), rng.random()))
+            .collect();
+        Array2::from_shape_fn((n, t), |(k, j)| {
+            let (a, b) = (pts[k], pts[j]);
+            ((a.0 - b.0).powi(2) + (a.1 - b.1).powi(2)).sqrt()
+        })
+    }
+
+    fn dedicated(s: usize) -> SelectConfig {
+        SelectConfig {
+            modes: s,
+            solver: SolverChoice::Dedicated,
+            integer_time_limit: 0.0,
+            ..SelectConfig::default()
+        }
+    }
+
+    /// Solves the root LP twice, the second time from the first's carried active set and
+    /// point: (cold, carried, the carry after the cold solve).
+    fn cold_and_carried(loss: &Array2<f64>, s: usize) -> (Selection, Selection, LpCarry) {
+        let cfg = dedicated(s);
+        let mut carry = LpCarry::default();
+        let (cold, _) = solve_with_dual_hook(
+            Source::Dense(loss.view()),
+            &cfg,
+            &[],
+            None,
+            Some(&mut carry),
+        )
+        .expect("cold solve");
+        let kept = LpCarry {
+            start: carry.active.clone(),
+            y: carry.y_out.clone(),
+            ..LpCarry::default()
+        };
+        carry.start = std::mem::take(&mut carry.active);
+        carry.y = std::mem::take(&mut carry.y_out);
+        let (warm, _) = solve_with_dual_hook(
+            Source::Dense(loss.view()),
+            &cfg,
+            &[],
+            None,
+            Some(&mut carry),
+        )
+        .expect("carried solve");
+        (cold, warm, kept)
+    }
+
+    #[test]
+    fn a_carried_start_is_taken_and_leaves_the_lp_unchanged() {
+        let loss = instance(120, 120, 7);
+        let (cold, warm, kept) = cold_and_carried(&loss, 4);
+        assert!(
+            !kept.start.is_empty(),
+            "the cold solve leaves its active set"
+        );
+        assert_eq!(
+            kept.start.len(),
+            kept.y.len(),
+            "a point over the active set"
+        );
+        assert!(
+            cold.iterations > 1,
+            "the instance needs more than one column-generation round cold ({})",
+            cold.iterations
+        );
+        // Started from the final active set, the first restricted LP is the LP's optimum:
+        // fewer rounds (a carry that is ignored repeats the cold path).
+        assert!(
+            warm.iterations < cold.iterations,
+            "carried {} rounds against {} cold",
+            warm.iterations,
+            cold.iterations
+        );
+        // The same LP, certified both times: the certified intervals overlap.
+        let tol = 1e-12 * cold.lp_objective.abs().max(1.0);
+        assert!(warm.lower_bound <= cold.lp_objective + tol);
+        assert!(cold.lower_bound <= warm.lp_objective + tol);
+        assert!(warm.lp_gap <= dedicated(4).gap_tolerance);
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(12))]
+        /// The LP's value and certificate do not depend on the carried start; the integer
+        /// solution is never below the bound.
+        #[test]
+        fn the_lp_does_not_depend_on_the_carried_start(
+            n in 15usize..40, t in 15usize..40, s in 2usize..5, seed in 0u64..1000,
+        ) {
+            let loss = instance(n, t, seed);
+            let (cold, warm, _) = cold_and_carried(&loss, s);
+            // Each solve certifies its LP value to the gap tolerance: the two certified
+            // intervals [lower_bound, lp_objective] overlap and each is that narrow.
+            let tol = 1e-12 * cold.lp_objective.abs().max(1.0);
+            for sel in [&cold, &warm] {
+                prop_assert!(sel.lp_gap <= dedicated(s).gap_tolerance, "lp gap {}", sel.lp_gap);
+                prop_assert!(sel.lower_bound <= sel.integer_cost + tol);
+            }
+            prop_assert!(warm.lower_bound <= cold.lp_objective + tol,
+                "carried bound {} above the cold LP {}", warm.lower_bound, cold.lp_objective);
+            prop_assert!(cold.lower_bound <= warm.lp_objective + tol,
+                "cold bound {} above the carried LP {}", cold.lower_bound, warm.lp_objective);
+            // (The number of rounds is not asserted here: from the final active set the
+            // certificate can take a round more than the cold path on small instances.)
+        }
+    }
+}
