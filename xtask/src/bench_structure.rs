@@ -124,6 +124,10 @@ pub struct Args {
     /// State-space family: samples per trial.
     #[arg(long, default_value_t = 100)]
     ss_samples: usize,
+    /// State-space family: `SsConfig::window` of every fit (the output window of the state
+    /// estimate; default: the library's, `ceil(n / q)` = 1 here).
+    #[arg(long)]
+    ss_window: Option<usize>,
 }
 
 /// Runs the benchmark and prints one line per set and a summary per noise level.
@@ -312,12 +316,18 @@ fn run_ss(args: &Args) -> anyhow::Result<()> {
     let base = SsConfig {
         order: 2,
         segment: 20,
+        window: args.ss_window,
         ..SsConfig::default()
     };
     println!(
-        "bench-structure --ss: n = 2, q = 2, {} trials x {} samples, segment {}, modes path s = \
-         1..=4, order path n = 1..=4 at the true s, {} folds",
-        args.ss_trials, args.ss_samples, base.segment, args.folds
+        "bench-structure --ss: n = 2, q = 2, {} trials x {} samples, segment {}, window {}, modes \
+         path s = 1..=4, order path n = 1..=4 at the true s, {} folds",
+        args.ss_trials,
+        args.ss_samples,
+        base.segment,
+        args.ss_window
+            .map_or("default".to_string(), |w| w.to_string()),
+        args.folds
     );
     println!(
         "true  noise  seed  chosen  all-iv  paired  switches  path s   fit s   ratio  order  gap  \
