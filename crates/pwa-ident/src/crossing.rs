@@ -729,7 +729,10 @@ pub(crate) fn fit_guard(
         if w.iter().all(|x| *x == 0.0) {
             return f64::INFINITY;
         }
-        points.par_iter().map(|p| guard_cost(p, &w, v[d])).sum()
+        // Collected in order and summed sequentially: the same sum on every run (a parallel
+        // sum's order depends on rayon's splitting).
+        let costs: Vec<f64> = points.par_iter().map(|p| guard_cost(p, &w, v[d])).collect();
+        costs.iter().sum()
     };
     let norm = |v: &mut Vec<f64>| {
         let s = dense::norm2(&v[..d]);

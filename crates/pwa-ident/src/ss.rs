@@ -21,7 +21,9 @@
 //!    otherwise alignment on the states at the switches (see `docs/subspace.md`).
 //! 5. **Refit** of every mode by trimmed, iterated least squares (observations whose residual
 //!    is far above their mode's median are left out; in output coordinates D is estimated from
-//!    every step, by two-stage least squares with past outputs as instruments), alternating
+//!    every step, by two-stage least squares with past outputs as instruments; for q < n by
+//!    minimizing the projected misfit of the mode's output windows, and the modes aligned
+//!    again at the final labels' switches), alternating
 //!    with a **reassignment** of the observations by a switch-penalized segmentation over the
 //!    refitted modes (`crates/pwa-ident/src/ss_refit.rs`).
 //! 6. **Partition** of `[x; u]` or `x` by [`pwa_partition`], learned from bracketed labels
@@ -45,7 +47,7 @@ use serde::{Deserialize, Serialize};
 
 pub use crate::crossing::CrossingPartition;
 use crate::error::IdentError;
-pub use crate::ss_refit::{PartitionSamples, RefitEstimator, RefitSamples};
+pub use crate::ss_refit::{PartitionSamples, RefitAcceptance, RefitEstimator, RefitSamples};
 use crate::subspace::{
     SubspaceConfig, SubspaceFit, check_finite, identify_segment, lstsq, min_segment_len, to_faer,
     to_ndarray,
@@ -93,6 +95,9 @@ pub struct SsConfig {
     /// Estimator of the refit in output coordinates (q = n; default
     /// [`RefitEstimator::InstrumentalVariables`]).
     pub refit_estimator: RefitEstimator,
+    /// Which instrumental-variables refits in output coordinates replace the mode (default
+    /// [`RefitAcceptance::MedianLoss`]).
+    pub refit_acceptance: RefitAcceptance,
     /// Observations whose residual under their mode exceeds this many times the mode's median
     /// residual are trimmed from the refit and relabelled for the partition (default 10; > 1).
     pub trim_factor: f64,
@@ -143,6 +148,21 @@ pub struct SsConfig {
     /// Offset of the crossing samples of [`CrossingPartition::Pairs`] from the crossing point,
     /// in samples of the flow (default 0.1; > 0).
     pub crossing_offset: f64,
+    /// The alignment of modes at switches (q < n, or modes not in output coordinates) as of
+    /// issue 13 (default true): the states are compared at the mode switch, `w / 2` samples
+    /// after the change of label (a label describes its window); the least-squares alignment
+    /// is refined by the misfit of the outputs around the switches; after the refit and the
+    /// reassignment the modes are aligned again at the switches of the final labels; and the
+    /// partition's training states are estimated as the classifier estimates new data (the
+    /// best window that holds the sample). false: one least-squares alignment at the label
+    /// change of the selection's eq.-9 assignment, states from the window starting at t (the
+    /// pipeline before). See `docs/subspace.md`, "Single output (q < n)".
+    pub realign: bool,
+    /// q < n (modes not in output coordinates): refit each mode by minimizing the projected
+    /// misfit of its kept observations' windows (Levenberg-Marquardt from the current mode)
+    /// instead of regressing its estimated states (default true; false: the state regression
+    /// of earlier versions). See `docs/subspace.md`, "Single output (q < n)".
+    pub prediction_error_refit: bool,
     /// Solver of the selection (default `Auto`).
     pub solver: SolverChoice,
     /// Relative gap requested from the selection (default `1e-6`).
@@ -179,6 +199,7 @@ impl Default for SsConfig {
             refit: true,
             refit_samples: RefitSamples::Trimmed,
             refit_estimator: RefitEstimator::InstrumentalVariables,
+            refit_acceptance: RefitAcceptance::MedianLoss,
             trim_factor: 10.0,
             refit_iterations: 3,
             reassign: true,
@@ -194,6 +215,8 @@ impl Default for SsConfig {
             crossing_window: 3,
             crossing_weight: 5.0,
             crossing_offset: 0.1,
+            realign: true,
+            prediction_error_refit: true,
             solver: SolverChoice::Auto,
             gap_tolerance: 1e-6,
             dense_loss_limit: 64_000_000,
@@ -882,6 +905,7 @@ pub fn identify_ss(
             &mut alignment,
             &counts,
             window,
+            config.realign,
         )?;
     }
     let output_coordinates: Vec<bool> = alignment
@@ -901,6 +925,9 @@ pub fn identify_ss(
         &output_coordinates,
         config,
     )?;
+    if let Some(a) = &refit.realigned {
+        alignment = a.clone();
+    }
     let modes = refit.modes;
     let refitted = refit.refitted;
     let states = refit.states;
@@ -1195,9 +1222,12 @@ fn condition(m: &Array2<f64>) -> Result<f64, IdentError> {
 }
 
 /// Aligns the modes not yet aligned to aligned ones (or to the most used mode) by least
-/// squares on their states at switches: at a switch from mode i (on [tau - w, tau - 1]) to
-/// mode j (on [tau, tau + w]), mode i's state at tau - w propagated w steps and mode j's
-/// state at tau estimate the same physical state (no reset).
+/// squares on their states at switches: at a change of label from mode i (on [tau - w,
+/// tau - 1]) to mode j (on [tau, tau + w]), mode i's state at s - w propagated w steps and
+/// mode j's state at s estimate the same physical state (no reset). With `refine`
+/// (`SsConfig::realign`), s = tau + floor(w / 2), where the mode changes (a label describes
+/// its window), and the least-squares map is refined by the outputs around the switches
+/// ([`refine_alignment`]); without, s = tau (the version before).
 pub(crate) fn align_by_switches(
     trials: &[(ArrayView2<'_, f64>, ArrayView2<'_, f64>)],
     obs: &[(usize, usize)],
@@ -1207,6 +1237,7 @@ pub(crate) fn align_by_switches(
     alignment: &mut [BasisAlignment],
     counts: &[usize],
     window: usize,
+    refine: bool,
 ) -> Result<(), IdentError> {
     let s_modes = modes.len();
     if !aligned.iter().any(|&a| a) {
@@ -1226,6 +1257,8 @@ pub(crate) fn align_by_switches(
             // Pairs (x_ref(tau) from an aligned mode i, x_j(tau)).
             let mut xs_ref = Vec::new();
             let mut xs_j = Vec::new();
+            // (trial, first sample after the switch, mode before, mode after).
+            let mut switches = Vec::new();
             for o in window..obs.len() {
                 let (tr, tau) = obs[o];
                 if tau < window || o < window || obs[o - window] != (tr, tau - window) {
@@ -1251,18 +1284,30 @@ pub(crate) fn align_by_switches(
                 if !ok_before || !ok_after {
                     continue;
                 }
-                let xb = propagate(&modes[before], trials, obs, o - window, window)?;
-                let xa = state_of(&modes[after], trials, obs, o, window)?;
+                // The label of observation o describes its window tau ..= tau + w, so a
+                // change of label lies about w / 2 samples before the change of mode: the
+                // states are compared there (`shift`; 0 for w = 1).
+                let shift = if refine { window / 2 } else { 0 };
+                let os = o + shift;
+                if os >= obs.len() || obs[os] != (tr, tau + shift) || obs[os - window].0 != tr {
+                    continue;
+                }
+                let xb = propagate(&modes[before], trials, obs, os - window, window)?;
+                let xa = state_of(&modes[after], trials, obs, os, window)?;
                 let (xr, xj) = if before_is_j { (xa, xb) } else { (xb, xa) };
                 xs_ref.push(xr);
                 xs_j.push(xj);
+                switches.push((tr, tau + shift, before, after));
             }
             if xs_j.len() >= 2 * (n + 1) {
                 let to2 = |v: &Vec<Vec<f64>>| Array2::from_shape_fn((v.len(), n), |(r, k)| v[r][k]);
                 let (tm, off, rank) = affine_lstsq(&to2(&xs_j), &to2(&xs_ref))?;
                 if rank == n + 1
-                    && let Ok(new) = transform(&modes[j], &tm, &off)
+                    && let Ok(mut new) = transform(&modes[j], &tm, &off)
                 {
+                    if refine {
+                        new = refine_alignment(trials, &switches, modes, j, new, window)?;
+                    }
                     modes[j] = new;
                     aligned[j] = true;
                     alignment[j] = BasisAlignment::Switches;
@@ -1275,6 +1320,149 @@ pub(crate) fn align_by_switches(
         }
     }
     Ok(())
+}
+
+/// Refines the alignment `x_ref = M x_j + o` of mode j (`aligned_j`: already mapped by the
+/// least-squares alignment, so the refinement starts at M = I, o = 0) by minimizing, over the
+/// switches, the misfit of the 2 w outputs around each switch (w before it from the mode
+/// before, w from the switch on from the mode after, one state shared through the switch and
+/// fitted per switch; Levenberg-Marquardt). The least-squares alignment regresses one window
+/// estimate on another, both noisy, which shrinks M (errors in variables); this criterion
+/// uses the outputs directly. Switches whose misfit at the start exceeds 10 times the median
+/// are left out (a switch misplaced by the labels). Returns `aligned_j` unchanged when the
+/// misfit does not fall.
+fn refine_alignment(
+    trials: &[(ArrayView2<'_, f64>, ArrayView2<'_, f64>)],
+    switches: &[(usize, usize, usize, usize)],
+    modes: &[SubspaceFit],
+    j: usize,
+    aligned_j: SubspaceFit,
+    window: usize,
+) -> Result<SubspaceFit, IdentError> {
+    let n = aligned_j.a.nrows();
+    let q = aligned_j.c.nrows();
+    let rows = 2 * window * q;
+    let get = |i: usize| if i == j { &aligned_j } else { &modes[i] };
+    // Residual of one switch under the map theta = [M row-major; o].
+    let resid = |theta: &[f64], k: usize, out: &mut [f64]| -> bool {
+        let (tr, s, before, after) = switches[k];
+        let (u, y) = trials[tr];
+        if s < window || s + window > y.nrows() {
+            return false;
+        }
+        let (mb, ma) = (get(before), get(after));
+        let mmat = Array2::from_shape_fn((n, n), |(r, c)| theta[r * n + c]);
+        let off = Array1::from_shape_fn(n, |r| theta[n * n + r]);
+        // Outputs of the window from initial state z (at s - w, the before mode's basis).
+        let run = |z: &Array1<f64>, affine: bool, out: &mut [f64]| -> bool {
+            let mut x = z.clone();
+            for k in 0..window {
+                let t = s - window + k;
+                let mut yh = mb.c.dot(&x);
+                let mut xn = mb.a.dot(&x);
+                if affine {
+                    yh = yh + mb.d.dot(&u.row(t)) + &mb.h;
+                    xn = xn + mb.b.dot(&u.row(t)) + &mb.g;
+                }
+                for r in 0..q {
+                    out[k * q + r] = yh[r];
+                }
+                x = xn;
+            }
+            // To the after mode's basis: j -> ref is M x + o, ref -> j is M^-1 (x - o).
+            x = if before == j {
+                let mut v = mmat.dot(&x);
+                if affine {
+                    v += &off;
+                }
+                v
+            } else {
+                let mut rhs: Vec<f64> = if affine {
+                    (&x - &off).to_vec()
+                } else {
+                    x.to_vec()
+                };
+                let a: Vec<f64> = mmat.iter().copied().collect();
+                if pwa_core::dense::solve(n, 1, &a, &mut rhs).is_err() {
+                    return false;
+                }
+                Array1::from(rhs)
+            };
+            for k in 0..window {
+                let t = s + k;
+                let mut yh = ma.c.dot(&x);
+                let mut xn = ma.a.dot(&x);
+                if affine {
+                    yh = yh + ma.d.dot(&u.row(t)) + &ma.h;
+                    xn = xn + ma.b.dot(&u.row(t)) + &ma.g;
+                }
+                for r in 0..q {
+                    out[(window + k) * q + r] = yh[r];
+                }
+                x = xn;
+            }
+            true
+        };
+        // r0 = y - response from z = 0; G = responses to unit z (linear part).
+        let mut base = vec![0.0; rows];
+        if !run(&Array1::zeros(n), true, &mut base) {
+            return false;
+        }
+        let mut g = vec![0.0; rows * n];
+        let mut col = vec![0.0; rows];
+        for c in 0..n {
+            let mut e = Array1::zeros(n);
+            e[c] = 1.0;
+            if !run(&e, false, &mut col) {
+                return false;
+            }
+            for r in 0..rows {
+                g[r * n + c] = col[r];
+            }
+        }
+        for k in 0..2 * window {
+            let t = s - window + k;
+            for r in 0..q {
+                out[k * q + r] = y[(t, r)] - base[k * q + r];
+            }
+        }
+        crate::ss_refit::project_out(&g, n, &mut out[..rows])
+    };
+    let mut theta0 = vec![0.0; n * n + n];
+    for r in 0..n {
+        theta0[r * n + r] = 1.0;
+    }
+    // Leave out switches far above the median misfit.
+    let costs: Vec<f64> = (0..switches.len())
+        .map(|k| {
+            let mut r = vec![0.0; rows];
+            if resid(&theta0, k, &mut r) {
+                r.iter().map(|v| v * v).sum()
+            } else {
+                f64::INFINITY
+            }
+        })
+        .collect();
+    let mut sorted: Vec<f64> = costs.iter().copied().filter(|c| c.is_finite()).collect();
+    if sorted.len() < 2 * (n + 1) {
+        return Ok(aligned_j);
+    }
+    sorted.sort_by(f64::total_cmp);
+    let limit = 10.0 * sorted[sorted.len() / 2];
+    let keep: Vec<usize> = (0..switches.len()).filter(|&k| costs[k] <= limit).collect();
+    let (theta, start, end) =
+        crate::ss_refit::levenberg_marquardt(theta0, keep.len(), rows, |th, k, out| {
+            resid(th, keep[k], out)
+        });
+    if end.is_nan() || end >= start {
+        return Ok(aligned_j);
+    }
+    let mmat = Array2::from_shape_fn((n, n), |(r, c)| theta[r * n + c]);
+    let off = Array1::from_shape_fn(n, |r| theta[n * n + r]);
+    match transform(&aligned_j, &mmat, &off) {
+        Ok(m) => Ok(m),
+        Err(_) => Ok(aligned_j),
+    }
 }
 
 /// State of model m at observation o (window estimate).

@@ -73,6 +73,25 @@ pub enum RefitEstimator {
     InstrumentalVariables,
 }
 
+/// Which refits of a mode in output coordinates (q = n, C = I) with
+/// [`RefitEstimator::InstrumentalVariables`] replace the mode (`SsConfig::refit_acceptance`).
+/// Every other refit is kept only when it lowers the median loss of the mode's kept
+/// observations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RefitAcceptance {
+    /// When the refit lowers the median loss (the default). A consistent estimate has larger
+    /// residuals than a shrunken one, so at high noise the IV refit is mostly rejected and the
+    /// selected candidates, biased toward zero, stay (see `docs/subspace.md`).
+    MedianLoss,
+    /// When the least-squares refit on the same observations lowers the median loss: the test
+    /// that the labels support a refit, judged by an estimator that can win it; the IV fit is
+    /// then kept as the consistent version of that refit.
+    LeastSquaresMedianLoss,
+    /// Always.
+    Always,
+}
+
 /// The trials and observations the refit works on.
 pub(crate) struct RefitData<'a> {
     pub trials: &'a [(ArrayView2<'a, f64>, ArrayView2<'a, f64>)],
@@ -83,6 +102,9 @@ pub(crate) struct RefitData<'a> {
 
 /// What the refit produced.
 pub(crate) struct RefitOutcome {
+    /// The alignment of every mode when the modes were aligned again at the final labels'
+    /// switches (q < n, `SsConfig::realign`); None when not.
+    pub realigned: Option<Vec<crate::ss::BasisAlignment>>,
     pub modes: Vec<SubspaceFit>,
     pub refitted: Vec<bool>,
     /// Per observation: the mode after the refit's reassignment (None for outliers).
@@ -130,6 +152,50 @@ fn evaluate(
         })
         .collect();
     Ok(out.into_iter().unzip())
+}
+
+/// States of the observations under `labels` as the classifier estimates them
+/// (`PwaStateSpaceModel::estimate_states`): x(t) from the window, among those of w samples
+/// that hold t (starts `t - w + 1 ..= t` within the trial), that the labelled mode fits best,
+/// propagated to t by that mode. A window that starts at t straddles the next switch when it
+/// is less than w samples away; an earlier window that holds t may not.
+fn best_window_states(
+    d: &RefitData<'_>,
+    modes: &[SubspaceFit],
+    labels: &[Option<usize>],
+) -> Result<Vec<Option<Vec<f64>>>, IdentError> {
+    let obsv = modes
+        .iter()
+        .map(|m| observer(m, d.weights, d.window))
+        .collect::<Result<Vec<_>, _>>()?;
+    let w = d.window;
+    Ok((0..d.observations.len())
+        .into_par_iter()
+        .map(|o| {
+            let i = labels[o]?;
+            let ob = &obsv[i];
+            let m = &modes[i];
+            let mut scratch = vec![0.0; ob.scratch_len()];
+            let (tr, t) = d.observations[o];
+            let (u, y) = d.trials[tr];
+            let mut best: Option<(f64, usize, Vec<f64>)> = None;
+            for start in t.saturating_sub(w - 1)..=t {
+                if start + w > y.nrows() {
+                    continue;
+                }
+                let misfit = ob.eval(u, y, start, false, &mut scratch);
+                if best.as_ref().is_none_or(|b| misfit < b.0) {
+                    best = Some((misfit, start, ob.state_in(&scratch).to_vec()));
+                }
+            }
+            let (_, start, x) = best?;
+            let mut x = Array1::from(x);
+            for k in start..t {
+                x = m.a.dot(&x) + m.b.dot(&u.row(k)) + &m.g;
+            }
+            Some(x.to_vec())
+        })
+        .collect())
 }
 
 /// Residuals (and states) of every mode at every non-outlier observation: `[mode][obs]`.
@@ -317,6 +383,7 @@ fn refit_mode(
     states: &[Option<Vec<f64>>],
     output_coordinates: bool,
     estimator: RefitEstimator,
+    prediction_error: bool,
 ) -> Result<Option<SubspaceFit>, IdentError> {
     let (n, p, q) = (m.a.nrows(), m.b.ncols(), m.c.nrows());
     let obs = d.observations;
@@ -393,6 +460,9 @@ fn refit_mode(
             ..m.clone()
         }));
     }
+    if prediction_error {
+        return prediction_error_refit(d, m, i, labels, use_obs);
+    }
     // State form: [x(t+1)] on [x(t); u(t); 1] and y(t) on [x(t); u(t); 1].
     let mut feats = Vec::new();
     let mut next = Vec::new();
@@ -440,6 +510,305 @@ fn refit_mode(
     }))
 }
 
+/// The parameters `(A, B, C, D, g, h)` of a mode, flattened (row-major, in this order).
+fn flatten(m: &SubspaceFit) -> Vec<f64> {
+    [&m.a, &m.b, &m.c, &m.d]
+        .iter()
+        .flat_map(|x| x.iter().copied())
+        .chain(m.g.iter().copied())
+        .chain(m.h.iter().copied())
+        .collect()
+}
+
+/// The inverse of [`flatten`], with the other fields of `like`.
+fn unflatten(theta: &[f64], like: &SubspaceFit) -> SubspaceFit {
+    let (n, p, q) = (like.a.nrows(), like.b.ncols(), like.c.nrows());
+    let mut k = 0;
+    let mut take = |rows: usize, cols: usize| {
+        let v = Array2::from_shape_vec((rows, cols), theta[k..k + rows * cols].to_vec())
+            .expect("length of the slice");
+        k += rows * cols;
+        v
+    };
+    let (a, b, c, d) = (take(n, n), take(n, p), take(q, n), take(q, p));
+    let g = take(n, 1).into_shape_with_order(n).expect("n entries");
+    let h = take(q, 1).into_shape_with_order(q).expect("q entries");
+    SubspaceFit {
+        a,
+        b,
+        c,
+        d,
+        g,
+        h,
+        ..like.clone()
+    }
+}
+
+/// The projected window residual of mode `theta` at sample t of `(u, y)`: the weighted
+/// outputs `t ..= t + w` minus the mode's response from zero state, with the part the
+/// observability matrix `O_(w+1)` explains removed (the state fitted to all w + 1 samples).
+/// Written to `out` (q (w + 1) entries); false if `O_(w+1)` is rank deficient.
+#[allow(clippy::too_many_arguments)]
+fn window_residual(
+    theta: &[f64],
+    dims: (usize, usize, usize),
+    weights: &[f64],
+    window: usize,
+    u: ArrayView2<'_, f64>,
+    y: ArrayView2<'_, f64>,
+    t: usize,
+    out: &mut [f64],
+) -> bool {
+    let (n, p, q) = dims;
+    let (a, rest) = theta.split_at(n * n);
+    let (b, rest) = rest.split_at(n * p);
+    let (c, rest) = rest.split_at(q * n);
+    let (d, rest) = rest.split_at(q * p);
+    let (g, h) = rest.split_at(n);
+    let rows = q * (window + 1);
+    let mut x = vec![0.0; n];
+    let mut xn = vec![0.0; n];
+    // O row j q + r = W_r C_r A^j; `ca` = C A^j.
+    let mut ca = c.to_vec();
+    let mut next_ca = vec![0.0; q * n];
+    let mut obs = vec![0.0; rows * n];
+    for j in 0..=window {
+        let (ut, yt) = (u.row(t + j), y.row(t + j));
+        for r in 0..q {
+            let mut v = h[r];
+            for k in 0..n {
+                v += c[r * n + k] * x[k];
+                obs[(j * q + r) * n + k] = ca[r * n + k] * weights[r];
+            }
+            for k in 0..p {
+                v += d[r * p + k] * ut[k];
+            }
+            out[j * q + r] = (yt[r] - v) * weights[r];
+        }
+        if j < window {
+            for r in 0..n {
+                let mut v = g[r];
+                for k in 0..n {
+                    v += a[r * n + k] * x[k];
+                }
+                for k in 0..p {
+                    v += b[r * p + k] * ut[k];
+                }
+                xn[r] = v;
+            }
+            x.copy_from_slice(&xn);
+            for r in 0..q {
+                for k in 0..n {
+                    next_ca[r * n + k] = (0..n).map(|l| ca[r * n + l] * a[l * n + k]).sum();
+                }
+            }
+            ca.copy_from_slice(&next_ca);
+        }
+    }
+    // x_hat = (O^T O)^-1 O^T r.
+    project_out(&obs[..rows * n], n, &mut out[..rows])
+}
+
+/// Replaces `out` by its least-squares residual on the `n` columns of the row-major `g`
+/// (`out.len()` rows): `out - G (G^T G)^-1 G^T out`, by the normal equations (n is a state
+/// dimension, G a window's observability or response matrix). False when `G^T G` is singular
+/// or the residual is not finite.
+pub(crate) fn project_out(g: &[f64], n: usize, out: &mut [f64]) -> bool {
+    let rows = out.len();
+    debug_assert_eq!(g.len(), rows * n);
+    let mut gtg = vec![0.0; n * n];
+    let mut gtr = vec![0.0; n];
+    for r in 0..rows {
+        for a in 0..n {
+            gtr[a] += g[r * n + a] * out[r];
+            for b in 0..n {
+                gtg[a * n + b] += g[r * n + a] * g[r * n + b];
+            }
+        }
+    }
+    if pwa_core::dense::solve(n, 1, &gtg, &mut gtr).is_err() || gtr.iter().any(|v| !v.is_finite()) {
+        return false;
+    }
+    for r in 0..rows {
+        for a in 0..n {
+            out[r] -= g[r * n + a] * gtr[a];
+        }
+    }
+    out.iter().all(|v| v.is_finite())
+}
+
+/// Blocks per chunk of the Levenberg-Marquardt sums (see [`levenberg_marquardt`]).
+const LM_CHUNK: usize = 64;
+
+/// Levenberg-Marquardt on `sum_k ||r_k(theta)||^2` over `items` residual blocks of `rows`
+/// entries each (`f(theta, k, out)` writes block k, false when it cannot be evaluated: the block
+/// is then left out of the Jacobian and makes the cost infinite), with a forward-difference
+/// Jacobian. Returns (theta, cost at the start, final cost); at most 50 iterations. The sums
+/// over blocks are deterministic (fixed chunks, added in order): the same on every run.
+pub(crate) fn levenberg_marquardt<F>(
+    mut theta: Vec<f64>,
+    items: usize,
+    rows: usize,
+    f: F,
+) -> (Vec<f64>, f64, f64)
+where
+    F: Fn(&[f64], usize, &mut [f64]) -> bool + Sync,
+{
+    let np = theta.len();
+    // Sums over the blocks are taken in fixed chunks of LM_CHUNK blocks (in parallel), the
+    // chunks' partial sums then added in order: the result does not depend on how rayon splits
+    // the work, so a fit is the same bit for bit on every run and thread count.
+    let chunks = items.div_ceil(LM_CHUNK);
+    let cost = |th: &[f64]| -> f64 {
+        let partial: Vec<f64> = (0..chunks)
+            .into_par_iter()
+            .map(|c| {
+                let mut r = vec![0.0; rows];
+                let mut sum = 0.0;
+                for k in c * LM_CHUNK..((c + 1) * LM_CHUNK).min(items) {
+                    sum += if f(th, k, &mut r) {
+                        r.iter().map(|v| v * v).sum()
+                    } else {
+                        f64::INFINITY
+                    };
+                }
+                sum
+            })
+            .collect();
+        partial.iter().sum()
+    };
+    let start = cost(&theta);
+    if !start.is_finite() {
+        return (theta, start, start);
+    }
+    let mut current = start;
+    let mut lambda = 1e-3;
+    for _ in 0..50 {
+        let steps: Vec<f64> = theta.iter().map(|v| 1e-7 * v.abs().max(1e-2)).collect();
+        // J^T J and J^T r, accumulated per block.
+        let partial: Vec<(Vec<f64>, Vec<f64>)> = (0..chunks)
+            .into_par_iter()
+            .map(|c| {
+                let (mut jtj, mut jtr) = (vec![0.0; np * np], vec![0.0; np]);
+                for item in c * LM_CHUNK..((c + 1) * LM_CHUNK).min(items) {
+                    let mut r0 = vec![0.0; rows];
+                    if !f(&theta, item, &mut r0) {
+                        continue;
+                    }
+                    let mut jac = vec![0.0; rows * np];
+                    let mut th = theta.clone();
+                    let mut rk = vec![0.0; rows];
+                    let mut ok = true;
+                    for k in 0..np {
+                        th[k] = theta[k] + steps[k];
+                        ok = f(&th, item, &mut rk);
+                        th[k] = theta[k];
+                        if !ok {
+                            break;
+                        }
+                        for row in 0..rows {
+                            jac[row * np + k] = (rk[row] - r0[row]) / steps[k];
+                        }
+                    }
+                    if !ok {
+                        continue;
+                    }
+                    for row in 0..rows {
+                        let jr = &jac[row * np..(row + 1) * np];
+                        for k in 0..np {
+                            jtr[k] += jr[k] * r0[row];
+                            for l in 0..np {
+                                jtj[k * np + l] += jr[k] * jr[l];
+                            }
+                        }
+                    }
+                }
+                (jtj, jtr)
+            })
+            .collect();
+        let (mut jtj, mut jtr) = (vec![0.0; np * np], vec![0.0; np]);
+        for (a, b) in &partial {
+            jtj.iter_mut().zip(a).for_each(|(x, y)| *x += y);
+            jtr.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+        }
+        let scale = (0..np).map(|k| jtj[k * np + k]).fold(0.0, f64::max);
+        let mut improved = false;
+        while lambda < 1e8 {
+            let mut sys = jtj.clone();
+            for k in 0..np {
+                sys[k * np + k] += lambda * jtj[k * np + k] + 1e-12 * scale;
+            }
+            let mut delta: Vec<f64> = jtr.iter().map(|v| -v).collect();
+            if pwa_core::dense::solve(np, 1, &sys, &mut delta).is_ok() {
+                let cand: Vec<f64> = theta.iter().zip(&delta).map(|(a, b)| a + b).collect();
+                let c = cost(&cand);
+                if c < current {
+                    let rel = (current - c) / current;
+                    theta = cand;
+                    current = c;
+                    lambda = (lambda / 10.0).max(1e-9);
+                    improved = rel > 1e-10;
+                    break;
+                }
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    (theta, start, current)
+}
+
+/// q < n: refits mode i by minimizing the sum over its kept observations of the projected
+/// window misfit ([`window_residual`]; Levenberg-Marquardt from `m`, forward-difference
+/// Jacobian). With white output noise the expected misfit of a window is
+/// `sigma^2 (q (w + 1) - n)` for every model, so the true mode minimizes its expectation (no
+/// errors-in-variables bias, unlike a regression on estimated states). None when it does not
+/// lower the misfit or has too few observations.
+fn prediction_error_refit(
+    d: &RefitData<'_>,
+    m: &SubspaceFit,
+    i: usize,
+    labels: &[Option<usize>],
+    use_obs: &[bool],
+) -> Result<Option<SubspaceFit>, IdentError> {
+    let (n, p, q) = (m.a.nrows(), m.b.ncols(), m.c.nrows());
+    let dims = (n, p, q);
+    let rows = q * (d.window + 1);
+    // A label describes the window t ..= t + w and changes about w / 2 samples before the mode
+    // does, so the windows within w / 2 + 1 observations of a change of label hold the switch:
+    // left out.
+    let margin = d.window / 2 + 1;
+    let obs = d.observations;
+    let sel: Vec<(usize, usize)> = (0..labels.len())
+        .filter(|&o| {
+            let (tr, t) = obs[o];
+            labels[o] == Some(i)
+                && use_obs[o]
+                && (o.saturating_sub(margin)..(o + margin + 1).min(obs.len()))
+                    .all(|k| obs[k].0 != tr || labels[k] == Some(i))
+                && o >= margin
+                && obs[o - margin] == (tr, t.wrapping_sub(margin))
+        })
+        .map(|o| obs[o])
+        .collect();
+    let theta = flatten(m);
+    if sel.len() < 4 * theta.len() {
+        return Ok(None);
+    }
+    let (theta, start, current) = levenberg_marquardt(theta, sel.len(), rows, |th, k, out| {
+        let (tr, t) = sel[k];
+        let (u, y) = d.trials[tr];
+        window_residual(th, dims, d.weights, d.window, u, y, t, out)
+    });
+    if current < start {
+        Ok(Some(unflatten(&theta, m)))
+    } else {
+        Ok(None)
+    }
+}
+
 /// Refits the modes (common basis) on their assigned observations and picks the partition's
 /// training samples; see the module documentation.
 pub(crate) fn refit_and_label(
@@ -450,6 +819,7 @@ pub(crate) fn refit_and_label(
     config: &SsConfig,
 ) -> Result<RefitOutcome, IdentError> {
     let s = modes.len();
+    let acceptance = config.refit_acceptance;
     let mut refitted = vec![false; s];
     let iterations = if config.refit {
         match config.refit_samples {
@@ -487,16 +857,45 @@ pub(crate) fn refit_and_label(
                 &states,
                 output_coordinates[i],
                 config.refit_estimator,
+                config.prediction_error_refit,
             )?
             else {
                 continue;
             };
             // Keep the refit only if it explains the mode's kept observations better (median
             // loss): with a single output the states are window estimates whose errors can
-            // bias the state regression.
-            if median_kept_loss(d, &new, i, &labels, &use_obs)?
-                <= median_kept_loss(d, &modes[i], i, &labels, &use_obs)?
-            {
+            // bias the state regression. The IV refit in output coordinates by
+            // `refit_acceptance` (it can lose that comparison to a fit shrunken toward zero).
+            let iv_direct = config.refit_estimator == RefitEstimator::InstrumentalVariables
+                && output_coordinates[i]
+                && new.c.nrows() == new.a.nrows();
+            let accept = match (iv_direct, acceptance) {
+                (true, RefitAcceptance::Always) => true,
+                (true, RefitAcceptance::LeastSquaresMedianLoss) => {
+                    match refit_mode(
+                        d,
+                        &modes[i],
+                        i,
+                        &labels,
+                        &use_obs,
+                        &states,
+                        true,
+                        RefitEstimator::LeastSquares,
+                        config.prediction_error_refit,
+                    )? {
+                        Some(ls) => {
+                            median_kept_loss(d, &ls, i, &labels, &use_obs)?
+                                <= median_kept_loss(d, &modes[i], i, &labels, &use_obs)?
+                        }
+                        None => false,
+                    }
+                }
+                _ => {
+                    median_kept_loss(d, &new, i, &labels, &use_obs)?
+                        <= median_kept_loss(d, &modes[i], i, &labels, &use_obs)?
+                }
+            };
+            if accept {
                 modes[i] = new;
                 refitted[i] = true;
             }
@@ -606,13 +1005,48 @@ pub(crate) fn refit_and_label(
         .zip(&plabels)
         .map(|(p, l)| p.or(*l))
         .collect();
-    let (states, _) = evaluate(d, &modes, &state_labels)?;
+    // q < n (modes not in output coordinates): align again at the switches of the final
+    // labels, with the refitted modes. The refit of a mode in state form regresses its own
+    // states, so its basis is that of the first alignment, which used the selection's eq.-9
+    // assignment (many isolated wrong labels) and the selected segments' models; the final
+    // labels are contiguous (reassignment) and the models closer to the truth.
+    let mut realigned = None;
+    if config.realign && s > 1 && output_coordinates.iter().all(|c| !c) {
+        let mut counts = vec![0usize; s];
+        for l in labels.iter().flatten() {
+            counts[*l] += 1;
+        }
+        let mut aligned = vec![false; s];
+        let mut alignment = vec![crate::ss::BasisAlignment::Own; s];
+        let mut new = modes.clone();
+        crate::ss::align_by_switches(
+            d.trials,
+            d.observations,
+            &labels,
+            &mut new,
+            &mut aligned,
+            &mut alignment,
+            &counts,
+            d.window,
+            true,
+        )?;
+        if aligned.iter().all(|a| *a) {
+            modes = new;
+            realigned = Some(alignment);
+        }
+    }
+    let states = if realigned.is_some() {
+        best_window_states(d, &modes, &state_labels)?
+    } else {
+        evaluate(d, &modes, &state_labels)?.0
+    };
     let clip = config.trim_factor * medians.iter().copied().fold(0.0, f64::max);
     let mode_losses: Vec<Vec<f64>> = all
         .into_iter()
         .map(|v| v.into_iter().map(|r| r.min(clip)).collect())
         .collect();
     Ok(RefitOutcome {
+        realigned,
         mode_losses,
         modes,
         refitted,
@@ -628,14 +1062,66 @@ pub(crate) fn refit_and_label(
 mod tests {
     use super::*;
     use crate::score::eigenvalue_error;
-    use crate::synth::{SsSpec, ss_data};
+    use crate::synth::{SsDataSet, SsSpec, ss_data};
 
-    /// Refits every true mode on its true steps (those whose next step is in the same mode)
-    /// with `estimator`; returns the worst relative eigenvalue error against the truth.
-    fn oracle_refit_error(seed: u64, estimator: RefitEstimator) -> f64 {
+    /// Levenberg-Marquardt on a separable exponential fit `y_k = a exp(b x_k) + c` (blocks of
+    /// two residuals): it reaches the generating parameters, and its result is the same bit for
+    /// bit on one thread and on four (a parallel sum's order depends on rayon's splitting).
+    #[test]
+    fn levenberg_marquardt_fits_and_is_the_same_on_any_thread_count() {
+        let truth = [1.5, -0.7, 0.3];
+        let items = 700;
+        let xs: Vec<f64> = (0..2 * items)
+            .map(|i| i as f64 / (2 * items) as f64 * 3.0)
+            .collect();
+        let ys: Vec<f64> = xs
+            .iter()
+            .enumerate()
+            .map(|(i, x)| {
+                truth[0] * (truth[1] * x).exp() + truth[2] + 1e-3 * (i as f64 * 1.7).sin()
+            })
+            .collect();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("thread pool");
+            pool.install(|| {
+                levenberg_marquardt(vec![1.0, -0.2, 0.0], items, 2, |th, k, out| {
+                    for (j, o) in out.iter_mut().enumerate() {
+                        let i = 2 * k + j;
+                        *o = th[0] * (th[1] * xs[i]).exp() + th[2] - ys[i];
+                    }
+                    true
+                })
+            })
+        };
+        let (one, start, cost) = run(1);
+        assert!(cost < 1e-3 * start, "cost {cost} from {start}");
+        for (got, want) in one.iter().zip(truth) {
+            assert!((got - want).abs() < 1e-2, "{one:?} against {truth:?}");
+        }
+        for threads in [2, 4] {
+            let (theta, s2, c2) = run(threads);
+            assert_eq!(theta, one, "{threads} threads");
+            assert_eq!(
+                (s2.to_bits(), c2.to_bits()),
+                (start.to_bits(), cost.to_bits())
+            );
+        }
+    }
+
+    /// Runs `f` on `ss_data`'s 2-mode system (10 trials, output noise `noise`, `seed`) with
+    /// every training step labelled by its true mode (the steps whose next step is in the same
+    /// trial): the data set, the refit's data (window 1, unit weights), the labels, all used.
+    fn with_true_labels<R>(
+        seed: u64,
+        noise: f64,
+        f: impl FnOnce(&SsDataSet, &RefitData<'_>, &[Option<usize>], &[bool]) -> R,
+    ) -> R {
         let spec = SsSpec {
             trials: 10,
-            noise: 0.02,
+            noise,
             ..SsSpec::default()
         };
         let set = ss_data(&spec, seed).unwrap();
@@ -657,25 +1143,48 @@ mod tests {
             window: 1,
         };
         let use_obs = vec![true; labels.len()];
-        let mut worst = 0.0f64;
-        for (i, truth) in set.truth.submodels.iter().enumerate() {
-            let start = SubspaceFit {
-                a: Array2::zeros((2, 2)),
-                b: Array2::zeros((2, 1)),
-                c: Array2::eye(2),
-                d: Array2::zeros((2, 1)),
-                g: Array1::zeros(2),
-                h: Array1::zeros(2),
-                singular_values: Vec::new(),
-                block_rows: 0,
-                residual_rms: 0.0,
-            };
-            let fit = refit_mode(&d, &start, i, &labels, &use_obs, &[], true, estimator)
-                .unwrap()
-                .expect("enough steps");
-            worst = worst.max(eigenvalue_error(fit.a.view(), truth.a.view()).unwrap());
-        }
-        worst
+        f(&set, &d, &labels, &use_obs)
+    }
+
+    /// Mode `i` refitted with `estimator` on its labelled steps, from a zero start in output
+    /// coordinates (n = q = 2, one input).
+    fn refit_true_mode(
+        d: &RefitData<'_>,
+        i: usize,
+        labels: &[Option<usize>],
+        use_obs: &[bool],
+        estimator: RefitEstimator,
+    ) -> SubspaceFit {
+        let start = SubspaceFit {
+            a: Array2::zeros((2, 2)),
+            b: Array2::zeros((2, 1)),
+            c: Array2::eye(2),
+            d: Array2::zeros((2, 1)),
+            g: Array1::zeros(2),
+            h: Array1::zeros(2),
+            singular_values: Vec::new(),
+            block_rows: 0,
+            residual_rms: 0.0,
+        };
+        refit_mode(d, &start, i, labels, use_obs, &[], true, estimator, false)
+            .unwrap()
+            .expect("enough steps")
+    }
+
+    /// Refits every true mode on its true steps with `estimator` (2 % noise); returns the
+    /// worst relative eigenvalue error against the truth.
+    fn oracle_refit_error(seed: u64, estimator: RefitEstimator) -> f64 {
+        with_true_labels(seed, 0.02, |set, d, labels, use_obs| {
+            set.truth
+                .submodels
+                .iter()
+                .enumerate()
+                .map(|(i, truth)| {
+                    let fit = refit_true_mode(d, i, labels, use_obs, estimator);
+                    eigenvalue_error(fit.a.view(), truth.a.view()).unwrap()
+                })
+                .fold(0.0, f64::max)
+        })
     }
 
     /// Errors in variables: at 2 % output noise the least-squares refit on the true labels
@@ -692,6 +1201,53 @@ mod tests {
                 "seed {seed}: least squares error {ls} (expected > 2 %)"
             );
             assert!(iv <= 0.01, "seed {seed}: instrumental-variable error {iv}");
+        }
+    }
+
+    /// The acceptance of the IV refit: started from the least-squares fits on the true labels
+    /// (shrunken toward zero at 5 % noise, but with the smallest residuals), the default
+    /// median-loss test keeps them and the eigenvalues stay biased; `Always` keeps the
+    /// two-stage refit and recovers them. Measured (seeds 0 / 1, 10 trials x 200 samples):
+    /// see `docs/subspace.md`, "Refit estimator".
+    #[test]
+    fn accepted_instrumental_refit_removes_the_shrinkage_the_median_test_keeps() {
+        for seed in [0u64, 1] {
+            with_true_labels(seed, 0.05, |set, d, labels, use_obs| {
+                let ls: Vec<SubspaceFit> = (0..2)
+                    .map(|i| refit_true_mode(d, i, labels, use_obs, RefitEstimator::LeastSquares))
+                    .collect();
+                let worst = |modes: &[SubspaceFit]| -> f64 {
+                    set.truth
+                        .submodels
+                        .iter()
+                        .zip(modes)
+                        .map(|(t, m)| eigenvalue_error(m.a.view(), t.a.view()).unwrap())
+                        .fold(0.0, f64::max)
+                };
+                let run = |acceptance| {
+                    let config = SsConfig {
+                        reassign: false,
+                        refit_iterations: 1,
+                        refit_acceptance: acceptance,
+                        ..SsConfig::default()
+                    };
+                    let out =
+                        refit_and_label(d, ls.clone(), labels, &[true, true], &config).unwrap();
+                    worst(&out.modes)
+                };
+                let start_error = worst(&ls);
+                let median = run(RefitAcceptance::MedianLoss);
+                let always = run(RefitAcceptance::Always);
+                assert!(
+                    start_error > 0.03,
+                    "seed {seed}: least squares {start_error}"
+                );
+                assert!(median > 0.03, "seed {seed}: median-loss test {median}");
+                assert!(
+                    always < 0.025 && always < 0.5 * start_error,
+                    "seed {seed}: always {always}, least squares {start_error}"
+                );
+            });
         }
     }
 }

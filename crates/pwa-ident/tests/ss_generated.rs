@@ -211,3 +211,44 @@ fn bounded_losses_keep_the_argmin_and_the_bound() {
     assert!((small - raw[[0, 0]]).abs() < 0.1 * raw[[0, 0]]);
     assert!(bound_losses(&mut raw.clone(), None, 3).is_none());
 }
+
+/// One output for two states at 1 % noise (8 trials of 200 samples): with the q < n alignment
+/// and refit of issue 13 (states compared at the mode switch and the alignment refined by the
+/// outputs around the switches, the modes refitted by the projected window misfit, aligned
+/// again at the final labels' switches, the partition's states estimated as the classifier's)
+/// every mode's eigenvalues are within 2.5 % of the truth and the learned partition
+/// misclassifies at most 5 % of the test split; the pipeline before (`realign` and
+/// `prediction_error_refit` off) misses some mode's eigenvalues by more than 3 % (measured:
+/// seeds 0 / 1, new 1.3 / 1.8 % and 2.9 / 3.9 %, before 4.5 / 3.5 % and 4.7 / 6.8 %).
+#[test]
+fn single_output_alignment_and_refit_recover_the_modes() {
+    for seed in [0u64, 1] {
+        let spec = SsSpec {
+            outputs: 1,
+            trials: 8,
+            samples: 200,
+            noise: 0.01,
+            ..SsSpec::default()
+        };
+        let set = ss_data(&spec, seed).unwrap();
+        let config = SsConfig {
+            order: 2,
+            modes: 2,
+            segment: 30,
+            ..SsConfig::default()
+        };
+        let (eig, mis, _) = scores(&set, &config);
+        assert!(eig <= 0.025, "seed {seed}: eigenvalue error {eig}");
+        assert!(mis <= 0.05, "seed {seed}: test misclassification {mis}");
+        let before = SsConfig {
+            realign: false,
+            prediction_error_refit: false,
+            ..config
+        };
+        let (eig_before, _, _) = scores(&set, &before);
+        assert!(
+            eig_before > 0.03,
+            "seed {seed}: eigenvalue error before {eig_before} (expected > 3 %)"
+        );
+    }
+}
