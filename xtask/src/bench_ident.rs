@@ -8,7 +8,10 @@
 //! three-region, two-submodel set of `pwa_ident::synth::shared_submodel_set` fitted with s = 2
 //! and `max_region_splits` 2.
 //!
-//! Per set and seed: misclassification of the assignment (eq. 9, training split) and of the
+//! Per set and seed: misclassification of the assignment (eq. 9, training split; for state
+//! space beside it the eq.-9 assignment of the true submodels under the same loss, and their
+//! eq.-8 objective over the selection's cost: whether a wrong assignment is the search's or
+//! the loss's) and of the
 //! learned partition on the test split (modes of the test samples from the partition applied
 //! to states estimated from the test outputs, `PwaStateSpaceModel::estimate_states`), beside
 //! the same for the true model and partition applied to the same noisy test data; both split
@@ -173,6 +176,14 @@ struct Row {
     samples: usize,
     /// Assignment (eq. 9) misclassification on the training split.
     assign_train: f64,
+    /// State space: the eq.-9 assignment of the true submodels under the identification's own
+    /// loss (same window and output weights) on the training split: how well single
+    /// observations can be assigned at all, the noise floor of `assign_train`.
+    true_assign_train: f64,
+    /// State space: the eq.-8 objective of the true submodels (the same bounded loss) over the
+    /// selection's integer cost. Below 1: the truth is better and the candidates or the search
+    /// missed it; about 1 or above: the loss does not prefer the truth.
+    true_cost_ratio: f64,
     /// Learned partition applied to the identification's own state estimates of the training
     /// split (`SsReport::partition_misclassification`).
     part_train: f64,
@@ -313,6 +324,8 @@ fn nan_row(case: &str, seed: u64) -> Row {
         seed,
         samples: 0,
         assign_train: f64::NAN,
+        true_assign_train: f64::NAN,
+        true_cost_ratio: f64::NAN,
         part_train: f64::NAN,
         part_test: [f64::NAN; 3],
         true_test: [f64::NAN; 3],
@@ -368,6 +381,8 @@ fn score_ss(
         .map(|&(tr, t)| train.trials()[tr].modes().expect("modes")[t])
         .collect();
     let map = matching(&report.selection.assignment, &train_truth);
+    (row.true_assign_train, row.true_cost_ratio) =
+        truth_assignment(train, truth, config, &report, &train_truth)?;
     if let Some(dir) = dump {
         dump_observations(dir, case, seed, train, &model, truth, &report, &train_truth)?;
     }
@@ -421,6 +436,46 @@ fn score_ss(
 }
 
 /// Writes the per-observation diagnostics of `--dump`.
+/// The true submodels' eq.-9 assignment misclassification and their eq.-8 objective over the
+/// selection's integer cost, both under the identification's own loss: window, output weights
+/// and bound of `report` (the outlier cost, when set, caps each observation's loss as in the
+/// selection).
+fn truth_assignment(
+    train: &Dataset,
+    truth: &PwaStateSpaceModel,
+    config: &SsConfig,
+    report: &pwa_ident::ss::SsReport,
+    train_truth: &[usize],
+) -> anyhow::Result<(f64, f64)> {
+    let w = if config.normalize_outputs {
+        pwa_core::estimate::output_weights(train)
+    } else {
+        vec![1.0; train.n_outputs()]
+    };
+    let observers = truth.observers(report.window, &w)?;
+    let (mut wrong, mut cost) = (0usize, 0.0);
+    for (o, &(tr, t)) in report.observations.iter().enumerate() {
+        let (u, y) = (train.trials()[tr].u(), train.trials()[tr].y());
+        let (j, l) = observers
+            .iter()
+            .map(|ob| {
+                let mut scratch = vec![0.0; ob.scratch_len()];
+                let l = ob.eval(u, y, t, true, &mut scratch);
+                if l.is_nan() { f64::INFINITY } else { l }
+            })
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .expect("the true model has a mode");
+        wrong += usize::from(j != train_truth[o]);
+        let l = report
+            .selection_loss_bound
+            .map_or(l, |c| pwa_ident::ss::bounded(l, c));
+        cost += config.outlier_cost.map_or(l, |r| l.min(r));
+    }
+    let n = report.observations.len().max(1) as f64;
+    Ok((wrong as f64 / n, cost / report.selection.integer_cost))
+}
+
 fn dump_observations(
     dir: &std::path::Path,
     case: &str,
@@ -679,16 +734,18 @@ fn num(v: f64, prec: usize) -> String {
 
 fn header() {
     println!(
-        "| case | seed | assign % | part train % | part test % (steady / trans) | true part % (steady / trans) | excess pts | trans % | line mm | eig % | markov % | params % | clean-trained % | s (cpu s; selection s) | MiB | gap | status |"
+        "| case | seed | assign % | true assign % | true / sel. cost | part train % | part test % (steady / trans) | true part % (steady / trans) | excess pts | trans % | line mm | eig % | markov % | params % | clean-trained % | s (cpu s; selection s) | MiB | gap | status |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
 }
 
 fn print_row(r: &Row, seed: &str) {
     println!(
-        "| {} | {seed} | {} | {} | {} ({} / {}) | {} ({} / {}) | {} | {} | {} | {} | {} | {} | {} | {} ({}; {}) | {} | {} | {}{} |",
+        "| {} | {seed} | {} | {} | {} | {} | {} ({} / {}) | {} ({} / {}) | {} | {} | {} | {} | {} | {} | {} | {} ({}; {}) | {} | {} | {}{} |",
         r.case,
         pct(r.assign_train),
+        pct(r.true_assign_train),
+        num(r.true_cost_ratio, 4),
         pct(r.part_train),
         pct(r.part_test[0]),
         pct(r.part_test[1]),
@@ -724,6 +781,8 @@ fn worst(rows: &[Row]) -> Row {
     let mx = |a: f64, b: f64| if a.is_nan() || b > a { b } else { a };
     for r in &rows[1..] {
         w.assign_train = mx(w.assign_train, r.assign_train);
+        w.true_assign_train = mx(w.true_assign_train, r.true_assign_train);
+        w.true_cost_ratio = mx(w.true_cost_ratio, r.true_cost_ratio);
         w.part_train = mx(w.part_train, r.part_train);
         for k in 0..3 {
             w.part_test[k] = mx(w.part_test[k], r.part_test[k]);

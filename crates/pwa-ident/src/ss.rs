@@ -589,7 +589,9 @@ impl LossOracle for SsLoss<'_> {
 }
 
 /// `c L / (L + c)`: increasing in L, about L for L << c, below c (NaN and infinity map to c).
-fn bounded(l: f64, c: f64) -> f64 {
+/// The bounded loss of the selection ([`SsConfig::selection_loss_bound`]; `c` is
+/// [`SsReport::selection_loss_bound`]).
+pub fn bounded(l: f64, c: f64) -> f64 {
     if l.is_nan() || l == f64::INFINITY {
         c
     } else {
