@@ -119,8 +119,7 @@ pub fn kmeans_baseline(
         .collect();
     let floor = {
         let mut v: Vec<f64> = weights.iter().copied().filter(|v| *v > 0.0).collect();
-        v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied().unwrap_or(1.0) * 1e-3
+        crate::ss_refit::upper_median(&mut v).unwrap_or(1.0) * 1e-3
     };
     for w in &mut weights {
         *w = 1.0 / w.max(floor).max(f64::MIN_POSITIVE);

@@ -389,8 +389,7 @@ pub(crate) fn crossing_points(d: &CrossingData<'_>) -> Vec<CrossingPoint> {
     let scale: Vec<f64> = (0..n)
         .map(|k| {
             let mut v: Vec<f64> = raw.iter().map(|r| r.1[k].abs()).collect();
-            v.sort_by(f64::total_cmp);
-            let med = v[v.len() / 2];
+            let med = crate::ss_refit::upper_median(&mut v).unwrap_or(f64::NAN);
             if med > 0.0 && med.is_finite() {
                 1.0 / med
             } else {
@@ -404,13 +403,7 @@ pub(crate) fn crossing_points(d: &CrossingData<'_>) -> Vec<CrossingPoint> {
     }
     let medians: Vec<f64> = residuals
         .iter_mut()
-        .map(|v| {
-            if v.is_empty() {
-                return f64::INFINITY;
-            }
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
-        })
+        .map(|v| crate::ss_refit::upper_median(v).unwrap_or(f64::INFINITY))
         .collect();
     let mut out = Vec::new();
     for k in 1..obs.len() {

@@ -328,8 +328,7 @@ fn singular_value_gap(
                 .iter()
                 .map(|c| c.fit.singular_values[i] / c.fit.singular_values[0].max(f64::MIN_POSITIVE))
                 .collect();
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
+            crate::ss_refit::upper_median(&mut v).unwrap_or(f64::NAN)
         })
         .collect();
     let gap = tried

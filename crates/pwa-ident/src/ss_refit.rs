@@ -223,14 +223,19 @@ fn median_per_mode(labels: &[Option<usize>], resid: &[f64], s: usize) -> Vec<f64
         }
     }
     per.iter_mut()
-        .map(|v| {
-            if v.is_empty() {
-                return f64::MIN_POSITIVE;
-            }
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2].max(f64::MIN_POSITIVE)
-        })
+        .map(|v| upper_median(v).map_or(f64::MIN_POSITIVE, |m| m.max(f64::MIN_POSITIVE)))
         .collect()
+}
+
+/// Sorts `v` (`total_cmp`: NaN last) and returns its upper median `v[len / 2]`; `None` when
+/// empty. The one median of pwa-ident's robust levels (the residual trims, the crossing rule's
+/// scales and medians, the baseline's weight floor, the order's singular-value ratios).
+pub(crate) fn upper_median(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[v.len() / 2])
 }
 
 /// The residual trim: kept(o) iff residual <= factor * median of its mode (+ a floor of 1e-9
@@ -246,13 +251,9 @@ fn trim(labels: &[Option<usize>], resid: &[f64], s: usize, factor: f64) -> Vec<b
     }
     let thr: Vec<f64> = per
         .iter_mut()
-        .map(|v| {
-            if v.is_empty() {
-                return f64::INFINITY;
-            }
-            v.sort_by(f64::total_cmp);
-            let med = v[v.len() / 2];
-            factor * med + 1e-9 * v[v.len() - 1]
+        .map(|v| match upper_median(v) {
+            Some(med) => factor * med + 1e-9 * v[v.len() - 1],
+            None => f64::INFINITY,
         })
         .collect();
     labels
@@ -365,11 +366,7 @@ fn median_kept_loss(
             ob.eval(u, y, t, true, &mut scratch)
         })
         .collect();
-    if v.is_empty() {
-        return Ok(f64::INFINITY);
-    }
-    v.sort_by(f64::total_cmp);
-    Ok(v[v.len() / 2])
+    Ok(upper_median(&mut v).unwrap_or(f64::INFINITY))
 }
 
 /// Least-squares refit of mode i on the kept observations; None if too few or rank deficient.
