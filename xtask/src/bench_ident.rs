@@ -437,8 +437,8 @@ fn score_ss(
 
 /// Writes the per-observation diagnostics of `--dump`.
 /// The true submodels' eq.-9 assignment misclassification and their eq.-8 objective over the
-/// selection's integer cost, both under the identification's own loss: window, output weights
-/// and bound of `report` (the outlier cost, when set, caps each observation's loss as in the
+/// selection's integer cost, both under the identification's own loss: window, output weights,
+/// bound and smoothing (the outlier cost, when set, caps each observation's loss as in the
 /// selection).
 fn truth_assignment(
     train: &Dataset,
@@ -453,23 +453,36 @@ fn truth_assignment(
         vec![1.0; train.n_outputs()]
     };
     let observers = truth.observers(report.window, &w)?;
+    let obs = &report.observations;
+    // Per true mode: the loss at every observation, bounded and smoothed as the selection's.
+    let rows: Vec<Vec<f64>> = observers
+        .iter()
+        .map(|ob| {
+            let mut scratch = vec![0.0; ob.scratch_len()];
+            let mut row: Vec<f64> = obs
+                .iter()
+                .map(|&(tr, t)| {
+                    let (u, y) = (train.trials()[tr].u(), train.trials()[tr].y());
+                    let l = ob.eval(u, y, t, true, &mut scratch);
+                    let l = if l.is_nan() { f64::INFINITY } else { l };
+                    report
+                        .selection_loss_bound
+                        .map_or(l, |c| pwa_ident::ss::bounded(l, c))
+                })
+                .collect();
+            pwa_ident::ss::smooth_row(&mut row, obs, config.loss_smoothing);
+            row
+        })
+        .collect();
     let (mut wrong, mut cost) = (0usize, 0.0);
-    for (o, &(tr, t)) in report.observations.iter().enumerate() {
-        let (u, y) = (train.trials()[tr].u(), train.trials()[tr].y());
-        let (j, l) = observers
+    for o in 0..obs.len() {
+        let (j, l) = rows
             .iter()
-            .map(|ob| {
-                let mut scratch = vec![0.0; ob.scratch_len()];
-                let l = ob.eval(u, y, t, true, &mut scratch);
-                if l.is_nan() { f64::INFINITY } else { l }
-            })
+            .map(|r| r[o])
             .enumerate()
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .expect("the true model has a mode");
         wrong += usize::from(j != train_truth[o]);
-        let l = report
-            .selection_loss_bound
-            .map_or(l, |c| pwa_ident::ss::bounded(l, c));
         cost += config.outlier_cost.map_or(l, |r| l.min(r));
     }
     let n = report.observations.len().max(1) as f64;

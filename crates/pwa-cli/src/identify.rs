@@ -275,6 +275,12 @@ pub struct SsArgs {
     /// when q < n].
     #[arg(long, value_name = "W")]
     pub window: Option<usize>,
+    /// [ss] Half-width H of a moving average along time of every candidate's selection loss
+    /// within each trial: the selection and the assignment see at sample t the mean loss over
+    /// t - H ..= t + H (0: the per-sample loss of eq. 8; see docs/subspace.md, "Smoothed
+    /// selection loss") [default: 0].
+    #[arg(long, value_name = "H")]
+    pub loss_smoothing: Option<usize>,
     /// [ss] Domain of the partition: state-input ([x; u], eq. 2) or state-only (x)
     /// [default: state-input].
     #[arg(long, value_enum, value_name = "DOMAIN")]
@@ -629,6 +635,7 @@ fn run_ss(args: &IdentifyArgs, spec: &CsvSpec) -> anyhow::Result<usize> {
         segment: args.ss.segment.unwrap_or(defaults.segment),
         stride: args.ss.stride.unwrap_or(defaults.stride),
         window: args.ss.window,
+        loss_smoothing: args.ss.loss_smoothing.unwrap_or(defaults.loss_smoothing),
         modes: args.modes.count(),
         outlier_cost: args.outlier_cost,
         integer_time_limit: select.integer_time_limit,

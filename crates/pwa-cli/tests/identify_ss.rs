@@ -422,3 +422,34 @@ fn help_documents_the_state_space_options_and_defaults() {
         assert!(help.contains(needle), "{needle:?} missing from: {help}");
     }
 }
+
+#[test]
+fn loss_smoothing_reaches_the_library() {
+    let dir = scratch("smoothing");
+    let run = |h: &str| {
+        let model = dir.join(format!("model{h}.json"));
+        let assignment = dir.join(format!("assignment{h}.csv"));
+        let out = identify(
+            &model,
+            &[
+                "--form",
+                "ss",
+                "--order",
+                "2",
+                "--loss-smoothing",
+                h,
+                "--assignment",
+                assignment.to_str().unwrap(),
+            ],
+        );
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        check_eigenvalues(&load_ss(&model));
+        std::fs::read_to_string(&assignment).unwrap()
+    };
+    // The eq.-9 assignment is that of the smoothed loss: it differs from the plain one.
+    assert_ne!(run("0"), run("3"));
+}

@@ -83,6 +83,13 @@ pub struct SsConfig {
     /// otherwise dominate the sum, and a mode spent on them lowers it more than separating two
     /// modes of similar dynamics; see `docs/subspace.md`, "Bounded selection loss".
     pub selection_loss_bound: Option<f64>,
+    /// Half-width h of a moving average along time of every candidate's (bounded) selection
+    /// loss within each trial (default 0: the per-observation loss of eq. 8): the selection and
+    /// its eq.-9 assignment see, at observation t, the mean loss over t - h ..= t + h of the
+    /// same trial. Modes persist for many samples; with one output a single window separates
+    /// them only partly, and the average lets the candidate that fits a whole stretch win it.
+    /// Measured in `docs/subspace.md`, "Smoothed selection loss".
+    pub loss_smoothing: usize,
     /// Domain of the partition: `[x; u]` (default, eq. 2) or `x` only.
     pub partition_domain: PartitionDomain,
     /// Divide each output's residual by that output's standard deviation over the dataset
@@ -192,6 +199,7 @@ impl Default for SsConfig {
             modes: 2,
             outlier_cost: None,
             selection_loss_bound: Some(10.0),
+            loss_smoothing: 0,
             integer_time_limit: SelectConfig::default().integer_time_limit,
             max_nodes: SelectConfig::default().max_nodes,
             partition_domain: PartitionDomain::StateInput,
@@ -463,6 +471,8 @@ pub struct SsLoss<'a> {
     observers: Vec<WindowObserver>,
     /// `Some(c)`: rows are bounded, `c L / (L + c)` (see [`SsConfig::selection_loss_bound`]).
     bound: Option<f64>,
+    /// Half-width of the moving average of rows (see [`SsConfig::loss_smoothing`]; 0: none).
+    smoothing: usize,
 }
 
 /// The observer (window least-squares state estimate, pwa-core's) of a subspace fit.
@@ -508,6 +518,7 @@ impl<'a> SsLoss<'a> {
             observations,
             observers,
             bound: None,
+            smoothing: 0,
         })
     }
 
@@ -540,13 +551,21 @@ impl<'a> SsLoss<'a> {
         &self.observations
     }
 
+    /// The same losses averaged along time with half-width `h` after the bound (see
+    /// [`SsConfig::loss_smoothing`]; 0: none).
+    pub fn with_smoothing(mut self, h: usize) -> Self {
+        self.smoothing = h;
+        self
+    }
+
     /// Fills one row (candidate k) of the loss matrix (bounded if [`Self::with_bound`] set a
-    /// bound).
+    /// bound, then smoothed if [`Self::with_smoothing`] set a half-width).
     pub fn fill_row(&self, k: usize, out: &mut [f64]) {
         self.fill_row_raw(k, out);
         if let Some(c) = self.bound {
             out.iter_mut().for_each(|v| *v = bounded(*v, c));
         }
+        smooth_row(out, &self.observations, self.smoothing);
     }
 
     /// Fills one row (candidate k) of the raw (unbounded) loss matrix.
@@ -585,6 +604,40 @@ impl LossOracle for SsLoss<'_> {
         out.par_chunks_mut(t.max(1))
             .zip(candidates.into_par_iter())
             .for_each(|(row, k)| self.fill_row(k, row));
+    }
+}
+
+/// Replaces `row[o]` by the mean of `row` over the observations `o - h ..= o + h` of the
+/// same trial (`observations` in trial order, as [`SsLoss`] makes them; an observation near
+/// a trial's end averages over fewer). A window sum updated as it slides: O(len) per row.
+/// `h = 0` leaves the row as it is.
+pub fn smooth_row(row: &mut [f64], observations: &[(usize, usize)], h: usize) {
+    if h == 0 || row.is_empty() {
+        return;
+    }
+    let src = row.to_vec();
+    let mut start = 0;
+    while start < src.len() {
+        let trial = observations[start].0;
+        let end = start
+            + observations[start..]
+                .iter()
+                .take_while(|o| o.0 == trial)
+                .count();
+        let seg = &src[start..end];
+        let len = seg.len();
+        // Prefix sums of the trial's run: the mean over [lo, hi] is (P[hi + 1] - P[lo]) / n.
+        let mut prefix = Vec::with_capacity(len + 1);
+        prefix.push(0.0);
+        for v in seg {
+            prefix.push(prefix[prefix.len() - 1] + v);
+        }
+        for i in 0..len {
+            let lo = i.saturating_sub(h);
+            let hi = (i + h).min(len - 1);
+            row[start + i] = (prefix[hi + 1] - prefix[lo]) / (hi + 1 - lo) as f64;
+        }
+        start = end;
     }
 }
 
@@ -847,7 +900,7 @@ pub fn identify_ss(
         let c = scaled_bound(config.selection_loss_bound, || {
             loss.noise_level(config.modes)
         });
-        loss = loss.with_bound(c);
+        loss = loss.with_bound(c).with_smoothing(config.loss_smoothing);
         seconds[1] = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let sel = pwa_select::select_matrix_free(&loss, &sel_cfg)?;
@@ -856,6 +909,13 @@ pub fn identify_ss(
     } else {
         let mut lm = loss.matrix();
         let c = bound_losses(&mut lm, config.selection_loss_bound, config.modes);
+        if config.loss_smoothing > 0 {
+            let obs = loss.observations();
+            lm.rows_mut().into_iter().for_each(|mut r| {
+                let row = r.as_slice_mut().expect("rows of a standard-layout matrix");
+                smooth_row(row, obs, config.loss_smoothing);
+            });
+        }
         seconds[1] = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let sel = pwa_select::select(lm.view(), &sel_cfg)?;

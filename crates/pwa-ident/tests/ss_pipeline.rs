@@ -455,3 +455,78 @@ fn inv3(m: &Array2<f64>) -> Array2<f64> {
     });
     cof / det
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(32))]
+
+    /// The smoothed loss row is, at every observation, the mean of the raw row over the
+    /// observations of the same trial within h of it (brute force), and h = 0 leaves it alone.
+    #[test]
+    fn smoothed_row_is_the_trialwise_moving_mean(lens in proptest::collection::vec(1usize..12, 1..4),
+                                                 h in 0usize..5, seed in any::<u64>()) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let obs: Vec<(usize, usize)> = lens
+            .iter()
+            .enumerate()
+            .flat_map(|(k, &n)| (0..n).map(move |t| (k, t)))
+            .collect();
+        let raw: Vec<f64> = obs.iter().map(|_| StandardNormal.sample(&mut rng)).collect();
+        let mut row = raw.clone();
+        pwa_ident::ss::smooth_row(&mut row, &obs, h);
+        for (o, &(k, t)) in obs.iter().enumerate() {
+            let near: Vec<f64> = obs
+                .iter()
+                .zip(&raw)
+                .filter(|((k2, t2), _)| *k2 == k && t2.abs_diff(t) <= h)
+                .map(|(_, v)| *v)
+                .collect();
+            let mean = near.iter().sum::<f64>() / near.len() as f64;
+            prop_assert!((row[o] - mean).abs() <= 1e-12, "obs {o}: {} against {mean}", row[o]);
+            if h == 0 {
+                prop_assert_eq!(row[o], raw[o]);
+            }
+        }
+    }
+}
+
+/// With a smoothed loss the dense and the matrix-free selection (forced by
+/// `dense_loss_limit = 1`) see the same matrix and give the same selection; the smoothing
+/// changes the eq.-9 assignment (it is not the identity on this fixture).
+#[test]
+fn smoothed_loss_dense_and_matrix_free_agree() {
+    let (data, _) = load_fixture();
+    let smoothed = SsConfig {
+        loss_smoothing: 3,
+        refit: false,
+        ..fixture_config(PartitionDomain::StateOnly)
+    };
+    let (_, dense) = identify_ss(&data, &smoothed).unwrap();
+    let (_, free) = identify_ss(
+        &data,
+        &SsConfig {
+            dense_loss_limit: 1,
+            ..smoothed.clone()
+        },
+    )
+    .unwrap();
+    assert!(!dense.matrix_free && free.matrix_free);
+    assert_eq!(dense.selection.selected, free.selection.selected);
+    assert_eq!(dense.selection.assignment, free.selection.assignment);
+    let rel = (dense.selection.integer_cost - free.selection.integer_cost).abs()
+        / dense.selection.integer_cost;
+    assert!(
+        rel <= 1e-9,
+        "costs {} and {}",
+        dense.selection.integer_cost,
+        free.selection.integer_cost
+    );
+    let (_, plain) = identify_ss(
+        &data,
+        &SsConfig {
+            loss_smoothing: 0,
+            ..smoothed
+        },
+    )
+    .unwrap();
+    assert_ne!(plain.selection.assignment, dense.selection.assignment);
+}
