@@ -1415,22 +1415,29 @@ fn refine_alignment(
         let (mb, ma) = (get(before), get(after));
         let mmat = Array2::from_shape_fn((n, n), |(r, c)| theta[r * n + c]);
         let off = Array1::from_shape_fn(n, |r| theta[n * n + r]);
+        // The outputs of `window` steps of mode m from state x at sample t0 into `out` (q per
+        // step); returns the state after them.
+        let steps =
+            |m: &SubspaceFit, mut x: Array1<f64>, t0: usize, affine: bool, out: &mut [f64]| {
+                for k in 0..window {
+                    let t = t0 + k;
+                    let mut yh = m.c.dot(&x);
+                    let mut xn = m.a.dot(&x);
+                    if affine {
+                        yh = yh + m.d.dot(&u.row(t)) + &m.h;
+                        xn = xn + m.b.dot(&u.row(t)) + &m.g;
+                    }
+                    for (o, v) in out[k * q..(k + 1) * q].iter_mut().zip(&yh) {
+                        *o = *v;
+                    }
+                    x = xn;
+                }
+                x
+            };
         // Outputs of the window from initial state z (at s - w, the before mode's basis).
         let run = |z: &Array1<f64>, affine: bool, out: &mut [f64]| -> bool {
-            let mut x = z.clone();
-            for k in 0..window {
-                let t = s - window + k;
-                let mut yh = mb.c.dot(&x);
-                let mut xn = mb.a.dot(&x);
-                if affine {
-                    yh = yh + mb.d.dot(&u.row(t)) + &mb.h;
-                    xn = xn + mb.b.dot(&u.row(t)) + &mb.g;
-                }
-                for r in 0..q {
-                    out[k * q + r] = yh[r];
-                }
-                x = xn;
-            }
+            let (first, second) = out.split_at_mut(window * q);
+            let mut x = steps(mb, z.clone(), s - window, affine, first);
             // To the after mode's basis: j -> ref is M x + o, ref -> j is M^-1 (x - o).
             x = if before == j {
                 let mut v = mmat.dot(&x);
@@ -1450,19 +1457,7 @@ fn refine_alignment(
                 }
                 Array1::from(rhs)
             };
-            for k in 0..window {
-                let t = s + k;
-                let mut yh = ma.c.dot(&x);
-                let mut xn = ma.a.dot(&x);
-                if affine {
-                    yh = yh + ma.d.dot(&u.row(t)) + &ma.h;
-                    xn = xn + ma.b.dot(&u.row(t)) + &ma.g;
-                }
-                for r in 0..q {
-                    out[(window + k) * q + r] = yh[r];
-                }
-                x = xn;
-            }
+            steps(ma, x, s, affine, second);
             true
         };
         // r0 = y - response from z = 0; G = responses to unit z (linear part).
