@@ -294,7 +294,7 @@ fn solve_scaled(
             stop: None,
         };
         let sel = finish(
-            st,
+            st.at_least_one(&src, rho),
             lp,
             &integer,
             false,
@@ -480,7 +480,7 @@ fn solve_scaled(
         None => solver_name,
     };
     let sel = finish(
-        st,
+        st.at_least_one(&src, rho),
         lp_best,
         &integer,
         fractional,
