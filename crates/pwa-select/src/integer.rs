@@ -43,28 +43,6 @@ impl IntegerState {
         st
     }
 
-    /// The same solution with at least one candidate, when there is one. When every loss is at
-    /// or above the outlier cost, the empty selection is optimal, and so is every single
-    /// candidate at the same cost (all its observations stay outliers); the candidate with the
-    /// least capped loss `sum_t min(L_kt, rho)` (the first among ties) is kept then, so that a
-    /// selection always names a mode. Otherwise `self` unchanged. Never raises the cost.
-    pub(crate) fn at_least_one(self, src: &Source<'_>, rho: Option<f64>) -> Self {
-        if !self.selected.is_empty() || src.n() == 0 {
-            return self;
-        }
-        let cap = rho.unwrap_or(f64::INFINITY);
-        let mut row = vec![0.0; src.t()];
-        let mut best = (f64::INFINITY, 0);
-        for k in 0..src.n() {
-            src.fetch_row(k, &mut row);
-            let c: f64 = row.iter().map(|&l| if l < cap { l } else { cap }).sum();
-            if c < best.0 {
-                best = (c, k);
-            }
-        }
-        Self::new(src, vec![best.1], rho)
-    }
-
     fn recompute(&mut self, rho: Option<f64>) {
         let t = self.best.len();
         let m = self.selected.len();

@@ -224,9 +224,7 @@ pub enum SelectStatus {
 /// The answer of a selection solver, with its certificate.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Selection {
-    /// Selected candidate (row) indices, sorted, at most `s`, at least one (when every
-    /// observation is an outlier under every candidate, one candidate is kept at the same cost
-    /// and serves no observation).
+    /// Selected candidate (row) indices, sorted, at most `s`.
     pub selected: Vec<usize>,
     /// Per observation: index into `selected` of the selected candidate with the least loss
     /// (eq. 9; ties to the first), or `None` when the outlier cost is lower or equal (an

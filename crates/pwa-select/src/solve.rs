@@ -294,7 +294,7 @@ fn solve_scaled(
             stop: None,
         };
         let sel = finish(
-            st.at_least_one(&src, rho),
+            st,
             lp,
             &integer,
             false,
@@ -480,7 +480,7 @@ fn solve_scaled(
         None => solver_name,
     };
     let sel = finish(
-        st.at_least_one(&src, rho),
+        st,
         lp_best,
         &integer,
         fractional,

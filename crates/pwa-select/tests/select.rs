@@ -746,21 +746,3 @@ fn config_serde_rejects_unknown_fields() {
     assert_eq!(c.gap_tolerance, 1e-6);
     assert!(serde_json::from_str::<SelectConfig>(r#"{"modes": 3, "mode": 2}"#).is_err());
 }
-
-/// When every loss is above the outlier cost the empty selection is optimal; the answer still
-/// names one candidate (the one with the least capped loss), at the same cost t rho, with every
-/// observation an outlier; for both solvers and for s < n and s >= n.
-#[test]
-fn all_outliers_keep_one_candidate() {
-    let loss = ndarray::array![[6.7, 8.1, 3.03], [3.7, 5.5, 9.5], [4.0, 4.0, 4.0]];
-    for s in [1, 2, 3, 4] {
-        for solver in [SolverChoice::Exact, SolverChoice::Dedicated] {
-            let sel = select(loss.view(), &cfg(s, Some(3.0), solver)).unwrap();
-            check(loss.view(), &sel, s, Some(3.0), 1e-6);
-            assert_eq!(sel.selected, vec![0], "s = {s}, {solver:?}");
-            assert!(sel.assignment.iter().all(Option::is_none));
-            assert_eq!(sel.integer_cost, 9.0);
-            assert_eq!(sel.status, SelectStatus::Optimal);
-        }
-    }
-}
