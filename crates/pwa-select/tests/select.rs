@@ -75,7 +75,14 @@ fn brute_force(loss: ArrayView2<'_, f64>, s: usize, rho: Option<f64>) -> f64 {
 /// Feasibility and certificate checks shared by every test.
 fn check(loss: ArrayView2<'_, f64>, sel: &Selection, s: usize, rho: Option<f64>, tol: f64) {
     let (n, t) = loss.dim();
-    assert!(sel.selected.len() <= s && !sel.selected.is_empty());
+    // Nothing selected is a valid answer only when every observation is an outlier (every
+    // loss at or above rho: selecting nothing is then optimal, see pwa-fuzz's
+    // `all_outliers_are_a_valid_answer`).
+    assert!(sel.selected.len() <= s);
+    assert!(
+        !sel.selected.is_empty() || (rho.is_some() && loss.iter().all(|&l| l >= rho.unwrap())),
+        "{sel:?}"
+    );
     assert!(sel.selected.windows(2).all(|w| w[0] < w[1]));
     assert!(sel.selected.iter().all(|&k| k < n));
     assert_eq!(sel.assignment.len(), t);
