@@ -435,7 +435,6 @@ fn score_ss(
     Ok(row)
 }
 
-/// Writes the per-observation diagnostics of `--dump`.
 /// The true submodels' eq.-9 assignment misclassification and their eq.-8 objective over the
 /// selection's integer cost, both under the identification's own loss: window, output weights,
 /// bound and smoothing (the outlier cost, when set, caps each observation's loss as in the
@@ -489,6 +488,7 @@ fn truth_assignment(
     Ok((wrong as f64 / n, cost / report.selection.integer_cost))
 }
 
+/// Writes the per-observation diagnostics of `--dump`.
 fn dump_observations(
     dir: &std::path::Path,
     case: &str,

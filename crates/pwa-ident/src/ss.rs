@@ -615,21 +615,21 @@ pub fn smooth_row(row: &mut [f64], observations: &[(usize, usize)], h: usize) {
     if h == 0 || row.is_empty() {
         return;
     }
-    let src = row.to_vec();
+    let mut prefix = Vec::new();
     let mut start = 0;
-    while start < src.len() {
+    while start < row.len() {
         let trial = observations[start].0;
         let end = start
             + observations[start..]
                 .iter()
                 .take_while(|o| o.0 == trial)
                 .count();
-        let seg = &src[start..end];
-        let len = seg.len();
-        // Prefix sums of the trial's run: the mean over [lo, hi] is (P[hi + 1] - P[lo]) / n.
-        let mut prefix = Vec::with_capacity(len + 1);
+        let len = end - start;
+        // Prefix sums of the trial's run (taken before it is overwritten): the mean over
+        // [lo, hi] is (P[hi + 1] - P[lo]) / n.
+        prefix.clear();
         prefix.push(0.0);
-        for v in seg {
+        for v in &row[start..end] {
             prefix.push(prefix[prefix.len() - 1] + v);
         }
         for i in 0..len {
@@ -1500,12 +1500,11 @@ fn refine_alignment(
             }
         })
         .collect();
-    let mut sorted: Vec<f64> = costs.iter().copied().filter(|c| c.is_finite()).collect();
-    if sorted.len() < 2 * (n + 1) {
+    let mut finite: Vec<f64> = costs.iter().copied().filter(|c| c.is_finite()).collect();
+    if finite.len() < 2 * (n + 1) {
         return Ok(aligned_j);
     }
-    sorted.sort_by(f64::total_cmp);
-    let limit = 10.0 * sorted[sorted.len() / 2];
+    let limit = 10.0 * crate::ss_refit::upper_median(&mut finite).unwrap_or(f64::INFINITY);
     let keep: Vec<usize> = (0..switches.len()).filter(|&k| costs[k] <= limit).collect();
     let (theta, start, end) =
         crate::ss_refit::levenberg_marquardt(theta0, keep.len(), rows, |th, k, out| {

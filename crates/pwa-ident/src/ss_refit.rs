@@ -866,10 +866,13 @@ pub(crate) fn refit_and_label(
             let iv_direct = config.refit_estimator == RefitEstimator::InstrumentalVariables
                 && output_coordinates[i]
                 && new.c.nrows() == new.a.nrows();
-            let accept = match (iv_direct, acceptance) {
-                (true, RefitAcceptance::Always) => true,
+            // The fit the median-loss test judges (None: accepted without it; judged a
+            // failure when the least-squares refit cannot be computed).
+            let least_squares;
+            let judged: Option<Option<&SubspaceFit>> = match (iv_direct, acceptance) {
+                (true, RefitAcceptance::Always) => None,
                 (true, RefitAcceptance::LeastSquaresMedianLoss) => {
-                    match refit_mode(
+                    least_squares = refit_mode(
                         d,
                         &modes[i],
                         i,
@@ -879,16 +882,16 @@ pub(crate) fn refit_and_label(
                         true,
                         RefitEstimator::LeastSquares,
                         config.prediction_error_refit,
-                    )? {
-                        Some(ls) => {
-                            median_kept_loss(d, &ls, i, &labels, &use_obs)?
-                                <= median_kept_loss(d, &modes[i], i, &labels, &use_obs)?
-                        }
-                        None => false,
-                    }
+                    )?;
+                    Some(least_squares.as_ref())
                 }
-                _ => {
-                    median_kept_loss(d, &new, i, &labels, &use_obs)?
+                _ => Some(Some(&new)),
+            };
+            let accept = match judged {
+                None => true,
+                Some(None) => false,
+                Some(Some(fit)) => {
+                    median_kept_loss(d, fit, i, &labels, &use_obs)?
                         <= median_kept_loss(d, &modes[i], i, &labels, &use_obs)?
                 }
             };

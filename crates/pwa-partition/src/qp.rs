@@ -573,16 +573,24 @@ impl Qp<'_> {
     ) -> usize {
         let deep =
             |u: f64, second: f64| linearize && u >= LINEAR_DEPTH && u - second >= LINEAR_DEPTH;
+        // The state a row takes when it enters: linearized if deep, else in the QP.
+        let enter = |(j, u, second): (usize, f64, f64)| {
+            if deep(u, second) {
+                RowState::Linear(j)
+            } else {
+                RowState::In
+            }
+        };
+        // Every row's terms at this point, once (the passes below only read them).
+        let terms: Vec<(usize, f64, f64)> = (0..state.len())
+            .map(|t| self.hinge_terms(margins, biases, t))
+            .collect();
         let mut moved = 0;
         for (t, st) in state.iter_mut().enumerate() {
-            let (j, u, second) = self.hinge_terms(margins, biases, t);
+            let (_, u, _) = terms[t];
             match *st {
                 RowState::Out if u > tolerance => {
-                    *st = if deep(u, second) {
-                        RowState::Linear(j)
-                    } else {
-                        RowState::In
-                    };
+                    *st = enter(terms[t]);
                     moved += 1;
                 }
                 RowState::Linear(k)
@@ -596,25 +604,16 @@ impl Qp<'_> {
         }
         if moved > 0 {
             for (t, st) in state.iter_mut().enumerate() {
-                if *st == RowState::Out {
-                    let (j, u, second) = self.hinge_terms(margins, biases, t);
-                    if u > -JOIN_BAND {
-                        *st = if deep(u, second) {
-                            RowState::Linear(j)
-                        } else {
-                            RowState::In
-                        };
-                    }
+                if *st == RowState::Out && terms[t].1 > -JOIN_BAND {
+                    *st = enter(terms[t]);
                 }
             }
         }
         if shrink && moved > 0 {
             for (t, st) in state.iter_mut().enumerate() {
-                if *st == RowState::In {
-                    let (j, u, second) = self.hinge_terms(margins, biases, t);
-                    if deep(u, second) {
-                        *st = RowState::Linear(j);
-                    }
+                let (j, u, second) = terms[t];
+                if *st == RowState::In && deep(u, second) {
+                    *st = RowState::Linear(j);
                 }
             }
         }
